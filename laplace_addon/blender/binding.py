@@ -106,6 +106,21 @@ def handle_deltas(obj, depsgraph=None):
     return np.stack(deltas), np.stack(locals_)
 
 
+def current_topology(mesh):
+    """`mesh`'s topology signature, hashed again only after a foreign geometry change.
+
+    The handlers report every geometry update (``session.geometry_updated``);
+    the element counts are compared on every call, so a change of counts is
+    never missed even before its update arrives.
+    """
+    counts = mesh_io.element_counts(mesh)
+    signature = session.trusted_topology(mesh.name, counts)
+    if signature is None:
+        signature = mesh_io.topology_signature(mesh)
+        session.trust_topology(mesh.name, counts, signature)
+    return signature
+
+
 def solver_settings(settings):
     """The ``LaplacianDeformer`` keyword arguments that `settings` and the preferences ask for."""
     return solver_options(
@@ -150,6 +165,7 @@ def bind(obj, progress=None):
         raise DeformError(f"'{obj.name}' has no faces to deform")
     report(0.3)
     topology = mesh_io.topology_signature(obj.data)
+    session.trust_topology(obj.data.name, mesh_io.element_counts(obj.data), topology)
     try:
         binding = session.Binding.build(
             rest, triangles, roles, topology, len(settings.handles), **solver_settings(settings)
@@ -191,7 +207,7 @@ def rebind_from_file(obj):
             f"'{obj.name}' was bound with {max(handle_count, 0)} handle(s) and now has "
             f"{len(settings.handles)}: Bind again"
         )
-    topology = mesh_io.topology_signature(mesh)
+    topology = current_topology(mesh)
     try:
         binding = session.Binding.build(
             rest,
@@ -216,7 +232,7 @@ def current_binding(obj):
     backend) changed since it was built: those apply at the next update,
     while groups and handles need Bind again.
     """
-    binding = session.lookup(obj.name, mesh_io.topology_signature(obj.data))
+    binding = session.lookup(obj.name, current_topology(obj.data))
     if binding is None or binding.options != solver_settings(obj.laplace_deform):
         binding = rebind_from_file(obj)
     if binding.handle_count != len(obj.laplace_deform.handles):

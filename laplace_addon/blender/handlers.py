@@ -44,8 +44,24 @@ def update_live_objects(scene, depsgraph, warm_start=None):
                 print(f"Laplace: {message}")
 
 
+def note_geometry_updates(depsgraph):
+    """Tell the session which meshes' geometry changed: their topology is checked again."""
+    names = set()
+    for update in depsgraph.updates:
+        if not update.is_updated_geometry:
+            continue
+        data = update.id
+        if isinstance(data, bpy.types.Object):
+            data = data.data
+        if isinstance(data, bpy.types.Mesh):
+            names.add(data.name)
+    session.geometry_updated(names)
+
+
 @persistent
 def on_depsgraph_update(scene, depsgraph):
+    # Before the pause check: a geometry change made while paused counts too.
+    note_geometry_updates(depsgraph)
     if paused():
         return
     with handlers_paused():
@@ -54,6 +70,7 @@ def on_depsgraph_update(scene, depsgraph):
 
 @persistent
 def on_frame_change(scene, depsgraph):
+    note_geometry_updates(depsgraph)
     if paused():
         return
     with handlers_paused():

@@ -105,6 +105,11 @@ def _fresh_attribute(mesh, name, data_type):
     return mesh.attributes.new(name, data_type, "POINT")
 
 
+def element_counts(mesh):
+    """(vertices, edges, face corners, faces) of `mesh`: cheap, and part of its topology."""
+    return len(mesh.vertices), len(mesh.edges), len(mesh.loops), len(mesh.polygons)
+
+
 def topology_signature(mesh):
     """A short string that changes whenever the mesh's vertices, edges or faces change.
 

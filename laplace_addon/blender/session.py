@@ -19,6 +19,7 @@ import dataclasses
 import numpy as np
 
 from ..core import LaplacianDeformer
+from ..core.affine import transformed
 
 ROLE_OUTSIDE = -1
 ROLE_FREE = 0
@@ -96,9 +97,7 @@ def handle_targets(rest, handles, handle_ids, matrices):
     -------
     (h, 3) float64 targets, M[:3, :3] p + M[:3, 3] for each vertex p
     """
-    per_vertex = np.asarray(matrices, dtype=np.float64)[handle_ids]
-    points = rest[handles]
-    return np.einsum("hij,hj->hi", per_vertex[:, :3, :3], points) + per_vertex[:, :3, 3]
+    return transformed(rest[handles], handle_ids, np.asarray(matrices, dtype=np.float64))
 
 
 @dataclasses.dataclass
@@ -121,19 +120,42 @@ class Binding:
             constraints.anchors,
             constraints.handles,
             roi=constraints.roi,
+            # Handles follow Empties, one affine map each: precompute the responses.
+            affine_groups=constraints.handle_ids,
             **options,
         )
         return cls(deformer, constraints, topology, handle_count, options)
 
     def solve(self, matrices, warm_start=True):
         """(n, 3) positions with handle k moved by ``matrices[k]`` from rest."""
-        targets = handle_targets(
-            self.deformer.rest, self.constraints.handles, self.constraints.handle_ids, matrices
-        )
-        return self.deformer.deform(targets, warm_start=warm_start)
+        return self.deformer.deform_affine(matrices, warm_start=warm_start)
 
 
 _bindings = {}
+
+# Topology signatures by mesh name, trusted until the depsgraph reports a
+# geometry update of that mesh: hashing every face corner costs about 10 ms at
+# 100k vertices, which would otherwise be paid on every live update. Positions
+# written from inside the depsgraph handler (a live solve) are reported by no
+# later update, so a drag hashes once; any other geometry change, ours from an
+# operator or anyone else's, makes the next update hash again.
+_trusted_topology = {}  # mesh name → (element counts, signature)
+
+
+def trusted_topology(mesh_name, counts):
+    """The signature last verified for `mesh_name` if no geometry update came since."""
+    entry = _trusted_topology.get(mesh_name)
+    return entry[1] if entry is not None and entry[0] == counts else None
+
+
+def trust_topology(mesh_name, counts, signature):
+    _trusted_topology[mesh_name] = (counts, signature)
+
+
+def geometry_updated(mesh_names):
+    """Meshes whose geometry the depsgraph re-evaluated: their topology is checked again."""
+    for name in mesh_names:
+        _trusted_topology.pop(name, None)
 
 
 def lookup(object_name, topology):
@@ -159,8 +181,9 @@ def forget(object_name):
 
 
 def clear():
-    """Drop all bindings (file load, undo, redo, unregister)."""
+    """Drop all bindings and trusted topologies (file load, undo, redo, unregister)."""
     _bindings.clear()
+    _trusted_topology.clear()
 
 
 def bound_names():

@@ -22,6 +22,9 @@ connected component with no constraint, or in no triangle stay at rest and are
 left out of every system, so a local edit on a large mesh costs its region.
 Everything that depends on the handle targets is a right-hand side; the
 factorizations happen in ``__init__`` and ``stats.factorizations`` counts them.
+When the handles move as groups of affine maps (Empties), ``naive`` and
+``lse`` need no solve at all after bind: their solutions are linear in the
+maps' entries, whose responses bind precomputes (affine.py).
 """
 
 import dataclasses
@@ -31,7 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from . import validation
+from . import affine, validation
 from .arap import ArapTerms, rest_stable_weights
 from .laplacian import (
     cotangent_edge_weights,
@@ -48,6 +51,9 @@ METHODS = ("naive", "lse", "arap")
 WEIGHTS = ("cotangent", "uniform")
 CONSTRAINTS = ("hard", "soft")
 INITIAL_GUESSES = ("harmonic", "rest")
+# Precomputed affine responses are dense (unknowns × 4 or 12 per group): kept
+# only while they fit in this, beyond it ``deform_affine`` solves as ``deform``.
+AFFINE_RESPONSE_BYTES = 256 * 2**20
 
 
 @dataclasses.dataclass
@@ -76,6 +82,7 @@ class DeformerStats:
     mollified_triangles: int = 0
     dropped_triangles: int = 0
     clamped_weights: int = 0
+    affine_responses: int = 0
 
     def as_dict(self):
         return dataclasses.asdict(self)
@@ -104,8 +111,19 @@ class _ReducedSystem:
         self.factorization = factorize(lower_block, backend)
         self.factor_seconds = time.perf_counter() - start
         self.handle_coupling = handle_coupling
+        self.responses = None
 
-    def solve(self, handle_displacement, extra=None):
+    def precompute_responses(self, motion_basis):
+        """Solve once for each column of the (h·dofs, c) handle-displacement basis."""
+        self.responses = self.factorization.solve((self.handle_coupling @ motion_basis).toarray())
+
+    def solve(self, handle_displacement, extra=None, motion=None):
+        """d_u for the handle displacement, or for its `motion` coordinates when precomputed."""
+        if motion is not None and self.responses is not None:
+            displacement = self.responses @ motion
+            if extra is not None:
+                displacement += self.factorization.solve(extra)
+            return displacement
         rhs = self.handle_coupling @ handle_displacement
         if extra is not None:
             rhs = rhs + extra
@@ -202,6 +220,9 @@ class LaplacianDeformer:
     anderson_window : ``arap`` only, Anderson acceleration of the local/global
         fixed-point iteration with this many past steps [Peng et al. 2018]; 0
         runs plain local/global iterations
+    affine_groups : optional (len(handles),) int ≥ 0, the group of each handle
+        vertex when the handles move as groups of affine maps (``deform_affine``);
+        ``naive`` and ``lse`` then precompute their responses to those maps
 
     Raises
     ------
@@ -226,6 +247,7 @@ class LaplacianDeformer:
         scale_correction=True,
         initial_guess="harmonic",
         anderson_window=5,
+        affine_groups=None,
     ):
         start = time.perf_counter()
         self.rest = validation.as_vertices(vertices)
@@ -291,9 +313,11 @@ class LaplacianDeformer:
         )
 
         self._assign_roles(roi)
+        self._set_affine_groups(affine_groups)
         self._previous = None
         if len(self.unknown):
             self._bind_systems()
+            self._bind_affine_responses()
         self.stats.bind_seconds = time.perf_counter() - start
 
     # Roles -----------------------------------------------------------------
@@ -349,6 +373,24 @@ class LaplacianDeformer:
                 f"in each movable part; {collinear} part(s) have fewer "
                 "(add anchors, or use 'arap' or 'naive')"
             )
+
+    def _set_affine_groups(self, affine_groups):
+        if affine_groups is None:
+            self.affine_groups, self.affine_group_count = None, 0
+            return
+        groups = np.asarray(affine_groups)
+        if groups.shape != (len(self.handles),) or (
+            len(groups) and not np.issubdtype(groups.dtype, np.integer)
+        ):
+            raise ValueError(
+                f"affine_groups must be {len(self.handles)} integer group numbers, one per "
+                f"handle vertex, got shape {groups.shape} and dtype {groups.dtype}"
+            )
+        groups = groups.astype(np.int64)
+        if len(groups) and groups.min() < 0:
+            raise ValueError(f"affine_groups must be ≥ 0, got {int(groups.min())}")
+        self.affine_groups = groups
+        self.affine_group_count = int(groups.max()) + 1 if len(groups) else 0
 
     # Systems ---------------------------------------------------------------
 
@@ -424,7 +466,45 @@ class LaplacianDeformer:
             self._arap = self._system(1, quadratic=laplacian)
             self._handle_groups = _connected_groups(self.handles, self.edges, len(self.rest))
 
+    def _bind_affine_responses(self):
+        """Responses of the linear systems to every entry of the groups' maps."""
+        if self.affine_groups is None or self.method == "arap" or not len(self.handles):
+            return
+        systems = [(self._naive, 1), (self._lse if self.method == "lse" else None, 3)]
+        systems = [(system, dofs) for system, dofs in systems if system is not None]
+        columns = 4 * self.affine_group_count
+        size = sum(8 * dofs * len(self.unknown) * dofs * columns for _, dofs in systems)
+        if size > AFFINE_RESPONSE_BYTES:
+            return
+        rest = self.rest[self.handles]
+        for system, dofs in systems:
+            basis = affine.motion_basis(rest, self.affine_groups, self.affine_group_count, dofs)
+            system.precompute_responses(basis)
+        self.stats.affine_responses = sum(dofs * columns for _, dofs in systems)
+
     # Deformation -----------------------------------------------------------
+
+    def deform_affine(self, transforms, warm_start=True):
+        """Deformed positions with each handle group moved by its affine map.
+
+        The same as ``deform`` of the transformed handle rest positions; for
+        ``naive`` and ``lse`` a product with the responses bind precomputed.
+
+        Parameters
+        ----------
+        transforms : (k, 4, 4) or (k, 3, 4) float64, one affine map per group of
+            ``affine_groups`` (acting on column vectors; a bottom row is ignored)
+        warm_start : as for ``deform``
+
+        Returns
+        -------
+        (n, 3) float64 positions (a new array)
+        """
+        if self.affine_groups is None:
+            raise ValueError("deform_affine needs the affine_groups given at bind")
+        transforms = validation.as_transforms(transforms, self.affine_group_count)
+        targets = affine.transformed(self.rest[self.handles], self.affine_groups, transforms)
+        return self._deform(targets, warm_start, transforms)
 
     def deform(self, handle_targets, warm_start=True):
         """Deformed positions for the handle targets.
@@ -440,6 +520,9 @@ class LaplacianDeformer:
         (n, 3) float64 positions (a new array)
         """
         targets = validation.as_targets(handle_targets, len(self.handles))
+        return self._deform(targets, warm_start)
+
+    def _deform(self, targets, warm_start, transforms=None):
         start = time.perf_counter()
         positions = self.rest.copy()
         positions[self.handles] = targets
@@ -454,9 +537,10 @@ class LaplacianDeformer:
             self.stats.energy = 0.0
         elif len(self.unknown):
             if self.method == "naive":
-                displacement = self._naive.solve(moved)
+                motion = None if transforms is None else affine.motion_coordinates(transforms, 1)
+                displacement = self._naive.solve(moved, motion=motion)
             elif self.method == "lse":
-                displacement = self._solve_lse(moved)
+                displacement = self._solve_lse(moved, transforms)
             else:
                 displacement = self._solve_arap(positions, targets, moved, warm_start)
             positions[self.unknown] = self.rest[self.unknown] + displacement
@@ -471,8 +555,12 @@ class LaplacianDeformer:
         errors.append(np.linalg.norm(positions[self.anchors] - self.rest[self.anchors], axis=1))
         return float(max((e.max() for e in errors if len(e)), default=0.0))
 
-    def _solve_lse(self, moved):
-        displacement = self._lse.solve(moved.reshape(-1, 1)).reshape(-1, 3)
+    def _solve_lse(self, moved, transforms):
+        motion = naive_motion = None
+        if transforms is not None:
+            motion = affine.motion_coordinates(transforms, 3)[:, None]
+            naive_motion = affine.motion_coordinates(transforms, 1)
+        displacement = self._lse.solve(moved.reshape(-1, 1), motion=motion).reshape(-1, 3)
         if self._naive is None:
             return displacement
         change = np.zeros_like(self.rest)
@@ -491,7 +579,7 @@ class LaplacianDeformer:
         )
         # Minimizing ‖L̄V' − δ''‖² in displacements: L̄ᵀL̄ d = L̄ᵀ(δ'' − δ).
         load = (self._rows_operator.T @ (turned * scale[:, None] - rest_deltas))[self.unknown]
-        return self._naive.solve(moved, load)
+        return self._naive.solve(moved, load, motion=naive_motion)
 
     def _solve_arap(self, positions, targets, moved, warm_start):
         terms, unknown = self._arap_terms, self.unknown

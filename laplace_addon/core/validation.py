@@ -79,6 +79,18 @@ def as_targets(targets, handle_count):
     return np.ascontiguousarray(array)
 
 
+def as_transforms(transforms, count):
+    """Return `count` affine maps as a (count, 4, 4) or (count, 3, 4) finite float64 array."""
+    array = np.asarray(transforms, dtype=np.float64)
+    if array.ndim != 3 or array.shape[0] != count or array.shape[1:] not in ((4, 4), (3, 4)):
+        raise ValueError(
+            f"transforms must have shape ({count}, 4, 4) or ({count}, 3, 4), got {array.shape}"
+        )
+    if not np.isfinite(array).all():
+        raise ValueError("transforms contain NaN or inf")
+    return array
+
+
 def choice(value, name, options):
     """Return `value` if it is one of `options`, else raise a ValueError listing them."""
     if value not in options:

@@ -319,3 +319,56 @@ def test_live_deform_keeps_faces_uvs_and_attributes(bound_strip):
     assert np.all(sizes_after == 4)  # still quads: solved on triangles, written to the quads
     np.testing.assert_array_equal(sizes_after, sizes_before)
     np.testing.assert_array_equal(uvs_after, uvs_before)
+
+
+def test_live_updates_trust_the_topology_until_a_foreign_geometry_change(bound_strip, monkeypatch):
+    obj, empty = bound_strip
+    hashed = []
+    signature = mesh_io.topology_signature
+    monkeypatch.setattr(
+        mesh_io, "topology_signature", lambda mesh: hashed.append(mesh.name) or signature(mesh)
+    )
+    for _ in range(3):
+        empty.location.z += 0.2
+        bpy.context.view_layer.update()  # the handler solves and writes
+        bpy.context.view_layer.update()  # as the next redraw would
+    # Bind's own write of the rest shape came as a geometry update: one check,
+    # then none, because the handler's writes change no topology.
+    assert hashed == [obj.data.name]
+    hashed.clear()
+
+    # Someone else turns one face's corners: the same counts, another topology.
+    face = obj.data.polygons[0]
+    face.vertices = list(face.vertices)[1:] + list(face.vertices)[:1]
+    obj.data.update()
+    bpy.context.view_layer.update()
+    before = mesh_io.read_positions(obj.data)
+    empty.location.z += 0.2
+    bpy.context.view_layer.update()
+    assert hashed and hashed[0] == obj.data.name  # checked again, so the edit is caught
+    assert "changed since its rest shape was stored" in obj.laplace_deform.status
+    assert np.array_equal(mesh_io.read_positions(obj.data), before)
+
+
+@pytest.mark.parametrize("method", ["naive", "lse"])
+def test_linear_methods_follow_the_empty_through_precomputed_responses(addon, method):
+    from laplace_addon.blender import session
+
+    obj = make_strip()
+    empty = set_up_handles(obj, method=method)
+    activate(obj)
+    assert bpy.ops.laplace.bind() == {"FINISHED"}
+    deformer = session.lookup_name(obj.name).deformer
+    assert deformer.stats.affine_responses > 0
+    empty.rotation_euler = Euler((0.3, 0.0, 0.4))
+    empty.location.z += 0.5
+    bpy.context.view_layer.update()
+
+    _, tip = groups(obj)
+    rest = deformer.rest
+    matrix = np.array(empty.matrix_world) @ np.linalg.inv(np.array(obj.matrix_world))
+    centroid = rest[tip].mean(axis=0)
+    expected = deformer.deform(
+        (rest[tip] - centroid) @ matrix[:3, :3].T + np.array(empty.location), warm_start=False
+    )
+    assert np.abs(mesh_io.read_positions(obj.data) - expected).max() <= 1e-5
