@@ -315,6 +315,7 @@ class LaplacianDeformer:
         self._assign_roles(roi)
         self._set_affine_groups(affine_groups)
         self._previous = None
+        self._turn_responses = None
         if len(self.unknown):
             self._bind_systems()
             self._bind_affine_responses()
@@ -467,20 +468,37 @@ class LaplacianDeformer:
             self._handle_groups = _connected_groups(self.handles, self.edges, len(self.rest))
 
     def _bind_affine_responses(self):
-        """Responses of the linear systems to every entry of the groups' maps."""
+        """Responses of the linear systems to every entry of the groups' maps.
+
+        ``lse`` with scale correction uses its solution only through the
+        transformed coordinates δ + D (V' − V), so it keeps their response
+        (rows × 12 per group) instead of the solution's.
+        """
+        self._turn_responses = None
         if self.affine_groups is None or self.method == "arap" or not len(self.handles):
             return
-        systems = [(self._naive, 1), (self._lse if self.method == "lse" else None, 3)]
-        systems = [(system, dofs) for system, dofs in systems if system is not None]
         columns = 4 * self.affine_group_count
-        size = sum(8 * dofs * len(self.unknown) * dofs * columns for _, dofs in systems)
-        if size > AFFINE_RESPONSE_BYTES:
+        size = len(self.unknown) * columns if self._naive is not None else 0
+        if self.method == "lse":
+            size += 9 * (len(self.unknown) + len(self._rows)) * columns
+        if 8 * size > AFFINE_RESPONSE_BYTES:
             return
         rest = self.rest[self.handles]
-        for system, dofs in systems:
-            basis = affine.motion_basis(rest, self.affine_groups, self.affine_group_count, dofs)
-            system.precompute_responses(basis)
-        self.stats.affine_responses = sum(dofs * columns for _, dofs in systems)
+        groups, count = self.affine_groups, self.affine_group_count
+        if self._naive is not None:
+            self._naive.precompute_responses(affine.motion_basis(rest, groups, count, 1))
+            self.stats.affine_responses += columns
+        if self.method == "lse":
+            basis = affine.motion_basis(rest, groups, count, 3)
+            self._lse.precompute_responses(basis)
+            if self._naive is not None:
+                similarity = self._similarity_rows.tocsc()
+                turn = similarity[:, _interleaved(self.unknown)] @ self._lse.responses
+                if self.constraints == "hard":  # soft handles are among the unknowns
+                    turn += (similarity[:, _interleaved(self.handles)] @ basis).toarray()
+                self._turn_responses = turn
+                self._lse.responses = None
+            self.stats.affine_responses += 3 * columns
 
     # Deformation -----------------------------------------------------------
 
@@ -556,20 +574,23 @@ class LaplacianDeformer:
         return float(max((e.max() for e in errors if len(e)), default=0.0))
 
     def _solve_lse(self, moved, transforms):
-        motion = naive_motion = None
-        if transforms is not None:
-            motion = affine.motion_coordinates(transforms, 3)[:, None]
-            naive_motion = affine.motion_coordinates(transforms, 1)
-        displacement = self._lse.solve(moved.reshape(-1, 1), motion=motion).reshape(-1, 3)
+        motion = None if transforms is None else affine.motion_coordinates(transforms, 3)
         if self._naive is None:
-            return displacement
-        change = np.zeros_like(self.rest)
-        change[self.unknown] = displacement
-        change[self.handles] = moved
+            lse_motion = None if motion is None else motion[:, None]
+            return self._lse.solve(moved.reshape(-1, 1), motion=lse_motion).reshape(-1, 3)
         # T_i(V') δ_i = (D V')_i and D V = δ, so the transformed coordinates of the
-        # solution are δ + D (V' − V): one product with the operator LSE already built.
+        # solution are δ + D (V' − V): one product with the operator LSE already built,
+        # or with its precomputed response to the handles' maps.
         rest_deltas = self._deltas[self._rows]
-        turned = rest_deltas + (self._similarity_rows @ change.ravel()).reshape(-1, 3)
+        if motion is not None and self._turn_responses is not None:
+            turn = self._turn_responses @ motion
+        else:
+            change = np.zeros_like(self.rest)
+            change[self.unknown] = self._lse.solve(moved.reshape(-1, 1)).reshape(-1, 3)
+            if self.constraints == "hard":  # soft handles are among the unknowns
+                change[self.handles] = moved
+            turn = self._similarity_rows @ change.ravel()
+        turned = rest_deltas + turn.reshape(-1, 3)
         turned_length = np.linalg.norm(turned, axis=1)
         scale = np.divide(
             np.linalg.norm(rest_deltas, axis=1),
@@ -579,6 +600,7 @@ class LaplacianDeformer:
         )
         # Minimizing ‖L̄V' − δ''‖² in displacements: L̄ᵀL̄ d = L̄ᵀ(δ'' − δ).
         load = (self._rows_operator.T @ (turned * scale[:, None] - rest_deltas))[self.unknown]
+        naive_motion = None if transforms is None else affine.motion_coordinates(transforms, 1)
         return self._naive.solve(moved, load, motion=naive_motion)
 
     def _solve_arap(self, positions, targets, moved, warm_start):
