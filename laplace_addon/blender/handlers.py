@@ -3,12 +3,14 @@
 - ``depsgraph_update_post`` and ``frame_change_post``: re-solve each bound,
   live mesh object whose handle Empties moved (``binding.solve_live``
   compares matrices with a tolerance, so the updates our own writes cause,
-  saves and no-op updates cost no solve). Synchronous: ``bpy.app.timers`` do
-  not run under the ``bpy`` module, and renders with ``blender -b -a`` need the
-  mesh deformed before the frame is drawn.
-- ``load_post``, ``undo_post``, ``redo_post``: Python references and the
-  factorizations may no longer match the data; drop them all. The next update
-  that needs one rebinds from what the file stores.
+  saves and no-op updates cost no solve). Frame changes always solve at once:
+  renders with ``blender -b -a`` need the mesh deformed before the frame is
+  drawn. Depsgraph updates do too, except in interactive Blender for an object
+  whose solves take longer than a frame: ``scheduler`` then coalesces them
+  into one timer solve at the latest pose, so a drag does not lag behind.
+- ``load_post``, ``undo_post``, ``redo_post``: Python references, pending
+  solves and the factorizations may no longer match the data; drop them all.
+  The next update that needs one rebinds from what the file stores.
 
 All are ``@persistent`` so that loading a file keeps them.
 """
@@ -16,32 +18,22 @@ All are ``@persistent`` so that loading a file keeps them.
 import bpy
 from bpy.app.handlers import persistent
 
-from . import binding, session
-from .api import DeformError
+from . import scheduler, session
 from .guard import handlers_paused, paused
 
 
 def live_objects(scene):
     """Mesh objects of `scene` that are bound with Live on."""
-    return [
-        obj
-        for obj in scene.objects
-        if obj.type == "MESH" and obj.laplace_deform.is_bound and obj.laplace_deform.live
-    ]
+    return [obj for obj in scene.objects if scheduler.is_live(obj)]
 
 
-def update_live_objects(scene, depsgraph, warm_start=None):
-    """Solve every live object whose handles moved; failures go to its panel status."""
+def update_live_objects(scene, depsgraph, warm_start=None, may_defer=False):
+    """Update every live object whose handles moved; failures go to its panel status.
+
+    `may_defer` lets slow solves wait for the scheduler's timer (see ``scheduler.update``).
+    """
     for obj in live_objects(scene):
-        try:
-            binding.solve_live(obj, depsgraph, warm_start=warm_start)
-        except DeformError as error:
-            message = str(error)
-            if obj.laplace_deform.status != message:
-                # Written only on change: a property write triggers another update.
-                with handlers_paused():
-                    obj.laplace_deform.status = message
-                print(f"Laplace: {message}")
+        scheduler.update(obj, depsgraph, warm_start=warm_start, may_defer=may_defer)
 
 
 @persistent
@@ -49,7 +41,7 @@ def on_depsgraph_update(scene, depsgraph):
     if paused():
         return
     with handlers_paused():
-        update_live_objects(scene, depsgraph)
+        update_live_objects(scene, depsgraph, may_defer=True)
 
 
 @persistent
@@ -63,6 +55,7 @@ def on_frame_change(scene, depsgraph):
 
 @persistent
 def on_data_reloaded(*_args):
+    scheduler.clear()
     session.clear()
 
 
@@ -93,4 +86,5 @@ def unregister():
     for handler_list, handler in _HANDLERS:
         for registered in [item for item in handler_list if _same_handler(item, handler)]:
             handler_list.remove(registered)
+    scheduler.cancel()
     session.clear()

@@ -1,0 +1,141 @@
+"""When a live object is solved: now, or once at the latest handle pose (coalescing).
+
+A live solve runs inside ``depsgraph_update_post``, so while it runs Blender
+neither redraws nor handles the next transform step of a drag. As long as a
+solve fits in a frame that is what we want: the mesh follows in the same
+frame. When it does not, solving every update would make the drag lag behind
+the mouse. So in interactive Blender, an object whose last live solve took
+longer than ``FRAME_BUDGET_SECONDS`` is only marked pending by the handler,
+and a one-shot ``bpy.app.timers`` callback (``solve_pending``) solves every
+pending object once, from its Empties' matrices at that moment: however many
+updates arrived since, one solve at the latest pose.
+
+Deterministic paths never defer: frame changes (playback, ``blender -b -a``
+renders need the frame's shape before it is drawn) and background mode, which
+is also how the ``bpy`` module runs, where timers never fire.
+
+Pending objects are kept by name, never by reference: references die on undo
+and file load. The timer is not persistent, so Blender drops it on file load;
+``clear`` drops the pending names then.
+"""
+
+import time
+
+import bpy
+
+from . import binding
+from .api import DeformError
+from .guard import handlers_paused
+
+# Blender redraws the viewport at the display's rate, typically 60 Hz. A solve
+# within one frame delays nothing the user can see, so it stays in the handler
+# and the mesh follows in the same frame; a longer one would hold back the next
+# redraw and transform step, so it is deferred to the timer, at the cost of the
+# mesh trailing its Empty by one pass of Blender's main loop.
+FRAME_BUDGET_SECONDS = 1.0 / 60.0
+
+_pending = set()  # names of the objects the timer is to solve
+_last_solve_seconds = {}  # name → wall time of its last live solve, matrices to mesh written
+
+
+def interactive():
+    """True in a Blender with a window, where timers run between redraws."""
+    return not bpy.app.background
+
+
+def is_live(obj):
+    """True for a mesh object that is bound with Live on."""
+    return obj.type == "MESH" and obj.laplace_deform.is_bound and obj.laplace_deform.live
+
+
+def is_slow(obj):
+    """True if `obj`'s last live solve in this session took longer than a frame.
+
+    Unmeasured objects count as fast: their first solve runs at once and measures them.
+    """
+    return _last_solve_seconds.get(obj.name, 0.0) > FRAME_BUDGET_SECONDS
+
+
+def report_failure(obj, error):
+    """Show why `obj` did not solve in its panel status, and print it."""
+    message = str(error)
+    if obj.laplace_deform.status != message:
+        # Written only on change: a property write triggers another update.
+        with handlers_paused():
+            obj.laplace_deform.status = message
+        print(f"Laplace: {message}")
+
+
+def update(obj, depsgraph, warm_start=None, may_defer=False):
+    """Bring `obj` up to date with its handles; failures go to its status.
+
+    With `may_defer` (the depsgraph handler's updates), a slow object whose
+    handles moved is left to the timer when Blender is interactive; otherwise
+    it is solved now (``binding.solve_live``, a no-op if nothing moved).
+    """
+    try:
+        if may_defer and interactive() and is_slow(obj):
+            if binding.needs_solve(obj, depsgraph):
+                defer(obj)
+        else:
+            _solve_timed(obj, depsgraph, warm_start)
+    except DeformError as error:
+        report_failure(obj, error)
+
+
+def defer(obj):
+    """Mark `obj` for the timer, and register the timer unless it already waits."""
+    _pending.add(obj.name)
+    if not bpy.app.timers.is_registered(solve_pending):
+        bpy.app.timers.register(solve_pending, first_interval=0.0, persistent=False)
+
+
+def solve_pending():
+    """The timer: solve each pending object once, at its Empties' current matrices.
+
+    Objects deleted, renamed or no longer live since they were marked are
+    skipped. Returns None, so the timer runs once: nothing can mark an object
+    while it runs (the handlers are paused, and the Empties move only between
+    main-loop passes), and the handler registers it again at the next update
+    that needs it.
+    """
+    names = sorted(_pending)
+    _pending.clear()
+    with handlers_paused():
+        for name in names:
+            obj = bpy.data.objects.get(name)
+            if obj is None or not is_live(obj):
+                continue
+            try:
+                # No depsgraph: the original objects hold the matrices the last
+                # evaluation flushed back, the latest pose of each Empty.
+                _solve_timed(obj, None, None)
+            except DeformError as error:
+                report_failure(obj, error)
+    return None
+
+
+def pending_names():
+    """Names of the objects waiting for the timer."""
+    return set(_pending)
+
+
+def _solve_timed(obj, depsgraph, warm_start):
+    """``binding.solve_live``, measuring the wall time of a solve that happened."""
+    start = time.perf_counter()
+    if binding.solve_live(obj, depsgraph, warm_start=warm_start):
+        _last_solve_seconds[obj.name] = time.perf_counter() - start
+    _pending.discard(obj.name)  # solved now, or nothing to solve: the timer need not
+
+
+def clear():
+    """Forget pending objects and measured solve times (file load, undo, redo)."""
+    _pending.clear()
+    _last_solve_seconds.clear()
+
+
+def cancel():
+    """Unregister the timer if it waits and forget everything (add-on unregister)."""
+    if bpy.app.timers.is_registered(solve_pending):
+        bpy.app.timers.unregister(solve_pending)
+    clear()

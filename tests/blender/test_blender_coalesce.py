@@ -1,0 +1,206 @@
+"""Slow live solves coalesce into one timer solve at the latest Empty pose.
+
+The ``bpy`` module runs in background mode, where timers never fire and the
+add-on never defers; these tests make it take the interactive path
+(``scheduler.interactive``) and call the timer's callback themselves.
+"""
+
+import bpy
+import numpy as np
+import pytest
+
+import laplace_addon
+from laplace_addon.blender import mesh_io, scheduler, session
+
+from .conftest import activate, make_strip, set_up_handles
+
+MOVES = 5
+
+
+@pytest.fixture
+def bound_strip(addon):
+    """A strip bound with `lse` (a direct solve: its result depends only on the pose)."""
+    obj = make_strip()
+    empty = set_up_handles(obj, method="lse")
+    activate(obj)
+    assert bpy.ops.laplace.bind() == {"FINISHED"}
+    return obj, empty
+
+
+@pytest.fixture
+def interactive(monkeypatch):
+    """Blender as with a window: timers would run, slow solves may be deferred."""
+    monkeypatch.setattr(scheduler, "interactive", lambda: True)
+
+
+def every_solve_is_slow(monkeypatch):
+    monkeypatch.setattr(scheduler, "FRAME_BUDGET_SECONDS", 0.0)
+
+
+def deform_calls(obj):
+    binding = session.lookup(obj.name, mesh_io.topology_signature(obj.data))
+    return binding.deformer.stats.deform_calls
+
+
+def positions(obj):
+    return mesh_io.read_positions(obj.data)
+
+
+def timer_waits():
+    return bpy.app.timers.is_registered(scheduler.solve_pending)
+
+
+def move_to(empty, z):
+    empty.location.z = z
+    bpy.context.view_layer.update()
+
+
+def drag(empty, start, steps=MOVES):
+    """`steps` rapid moves up by 0.2 each, an update after each; returns the last height."""
+    heights = start + 0.2 * np.arange(1, steps + 1)
+    for z in heights:
+        move_to(empty, z)
+    return heights[-1]
+
+
+def test_slow_updates_coalesce_into_one_solve_at_the_latest_pose(
+    bound_strip, interactive, monkeypatch
+):
+    obj, empty = bound_strip
+    start = empty.location.z
+    # The shape a synchronous update gives at the drag's last pose, and back.
+    move_to(empty, start + 0.2 * MOVES)
+    expected = positions(obj)
+    move_to(empty, start + 0.1)  # measured: this solve took longer than the budget below
+    before = positions(obj)
+    every_solve_is_slow(monkeypatch)
+    calls = deform_calls(obj)
+
+    drag(empty, start)
+
+    assert deform_calls(obj) == calls  # nothing solved during the drag
+    np.testing.assert_array_equal(positions(obj), before)
+    assert timer_waits() and scheduler.pending_names() == {obj.name}
+
+    assert scheduler.solve_pending() is None  # one-shot
+
+    assert deform_calls(obj) == calls + 1
+    np.testing.assert_allclose(positions(obj), expected, atol=1e-6)
+    assert scheduler.pending_names() == set()
+    # The update the written mesh causes finds nothing moved: no new request.
+    bpy.context.view_layer.update()
+    assert deform_calls(obj) == calls + 1 and scheduler.pending_names() == set()
+    assert obj.laplace_deform.status == ""
+
+
+def test_fast_updates_stay_synchronous(bound_strip, interactive):
+    obj, empty = bound_strip
+    calls = deform_calls(obj)
+
+    drag(empty, empty.location.z)
+
+    assert deform_calls(obj) == calls + MOVES
+    assert not timer_waits() and scheduler.pending_names() == set()
+
+
+def test_background_mode_stays_synchronous_however_slow(bound_strip, monkeypatch):
+    obj, empty = bound_strip
+    move_to(empty, empty.location.z + 0.1)
+    every_solve_is_slow(monkeypatch)
+    calls = deform_calls(obj)
+
+    drag(empty, empty.location.z)
+
+    assert deform_calls(obj) == calls + MOVES
+    assert not timer_waits()
+
+
+def test_frame_changes_stay_synchronous_however_slow(bound_strip, interactive, monkeypatch):
+    obj, empty = bound_strip
+    rest = positions(obj)
+    tip = mesh_io.vertex_group_indices(obj, "tip")
+    start = empty.location.copy()
+    empty.keyframe_insert("location", frame=1)
+    empty.location.z += 1.0
+    empty.keyframe_insert("location", frame=5)
+    empty.location = start
+    bpy.context.scene.frame_set(2)  # measured
+    every_solve_is_slow(monkeypatch)
+
+    bpy.context.scene.frame_set(5)
+
+    np.testing.assert_allclose(positions(obj)[tip], rest[tip] + [0, 0, 1.0], atol=1e-5)
+    assert scheduler.pending_names() == set()
+
+
+def test_a_failure_at_timer_time_goes_to_the_status(bound_strip, interactive, monkeypatch):
+    obj, empty = bound_strip
+    move_to(empty, empty.location.z + 0.1)
+    every_solve_is_slow(monkeypatch)
+    drag(empty, empty.location.z)
+    before = positions(obj)
+    bpy.ops.object.mode_set(mode="EDIT")
+
+    scheduler.solve_pending()
+
+    assert "is in Edit Mode" in obj.laplace_deform.status
+    bpy.ops.object.mode_set(mode="OBJECT")
+    np.testing.assert_array_equal(positions(obj), before)
+
+
+def test_objects_deleted_or_no_longer_live_are_skipped(bound_strip, interactive, monkeypatch):
+    obj, empty = bound_strip
+    other = make_strip("Other")
+    other_empty = set_up_handles(other, method="lse")
+    activate(other)
+    assert bpy.ops.laplace.bind() == {"FINISHED"}
+    for handle in (empty, other_empty):
+        move_to(handle, handle.location.z + 0.1)
+    every_solve_is_slow(monkeypatch)
+    drag(empty, empty.location.z)
+    drag(other_empty, other_empty.location.z)
+    assert scheduler.pending_names() == {"Strip", "Other"}
+    before = positions(other)
+    other.laplace_deform.live = False
+    bpy.data.objects.remove(obj)
+
+    assert scheduler.solve_pending() is None
+
+    np.testing.assert_array_equal(positions(other), before)
+    assert scheduler.pending_names() == set()
+
+
+def test_loading_a_file_drops_the_pending_solves(bound_strip, interactive, monkeypatch, tmp_path):
+    obj, empty = bound_strip
+    move_to(empty, empty.location.z + 0.1)
+    path = str(tmp_path / "pending.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    every_solve_is_slow(monkeypatch)
+    drag(empty, empty.location.z)
+    assert timer_waits()
+
+    bpy.ops.wm.open_mainfile(filepath=path)
+
+    assert not timer_waits() and scheduler.pending_names() == set()
+    # Unmeasured in the new file: the next update solves at once again.
+    obj, empty = bpy.data.objects["Strip"], bpy.data.objects["Strip tip"]
+    move_to(empty, empty.location.z + 0.3)
+    assert deform_calls(obj) == 1 and not timer_waits()
+
+
+def test_unregister_removes_the_waiting_timer(empty_scene, monkeypatch):
+    monkeypatch.setattr(scheduler, "interactive", lambda: True)
+    laplace_addon.register()
+    try:
+        obj = make_strip()
+        empty = set_up_handles(obj, method="lse")
+        activate(obj)
+        assert bpy.ops.laplace.bind() == {"FINISHED"}
+        move_to(empty, empty.location.z + 0.1)
+        every_solve_is_slow(monkeypatch)
+        drag(empty, empty.location.z)
+        assert timer_waits()
+    finally:
+        laplace_addon.unregister()
+
+    assert not timer_waits() and scheduler.pending_names() == set()
