@@ -11,20 +11,46 @@ handle on an Empty at the handle's centroid, the method), bound with
     viewport redraw would (the handler finds nothing moved and returns).
 
 So it ends with the new shape ready to draw, like the modifier's re-evaluation.
+
+A *drag* is ``DRAG_MOVES`` such moves in a row, from the rest pose to the
+case's motion, each followed by one ``view_layer.update()``, then the written
+mesh evaluated: *synchronous* as the ``bpy`` module runs (every update solves),
+or *coalesced* along the add-on's interactive path for a slow object, forced
+here (``coalescing_forced``): the updates only mark the object pending, then
+the timer's callback ``scheduler.solve_pending`` runs once, as Blender would
+between two redraws, and solves at the last pose.
 """
 
 import contextlib
+import math
 import os
 import sys
 
 import bpy
 import numpy as np
 
-from laplace_addon.blender import mesh_io
+from laplace_addon.blender import mesh_io, scheduler, session
 
 from . import scene
 
 HANDLER_PATH = "depsgraph handler (bpy.ops.laplace.bind, Empty moved, view_layer.update)"
+DRAG_MOVES = 5
+
+
+@contextlib.contextmanager
+def coalescing_forced():
+    """The add-on as in interactive Blender with every solve slower than a frame.
+
+    The ``bpy`` module runs in background mode, where the add-on never defers
+    a solve (timers never fire there).
+    """
+    saved = scheduler.interactive, scheduler.FRAME_BUDGET_SECONDS
+    scheduler.interactive = lambda: True
+    scheduler.FRAME_BUDGET_SECONDS = -math.inf  # even an unmeasured object is slow
+    try:
+        yield
+    finally:
+        scheduler.interactive, scheduler.FRAME_BUDGET_SECONDS = saved
 
 
 @contextlib.contextmanager
@@ -61,6 +87,11 @@ class LiveUpdate:
         rest[:3, 3] = case.vertices[case.handle].mean(axis=0)
         self.rest_matrix = scene.matrix(rest)
         self.motion = scene.matrix(case.motion @ rest)
+        # Evenly spaced poses on the way (Matrix.lerp interpolates rotations), ending at the motion.
+        self.drag_poses = [
+            self.rest_matrix.lerp(self.motion, step / DRAG_MOVES)
+            for step in range(1, DRAG_MOVES + 1)
+        ]
         self.empty.matrix_world = self.rest_matrix
         settings = self.obj.laplace_deform
         settings.anchor_group = "fixed"
@@ -90,16 +121,44 @@ class LiveUpdate:
         bpy.context.view_layer.update()
         bpy.context.view_layer.update()
 
+    def drag(self, coalesced):
+        """A timed drag, synchronous or coalesced; see the module docstring."""
+        with coalescing_forced() if coalesced else contextlib.nullcontext():
+            for pose in self.drag_poses:
+                self.empty.matrix_world = pose
+                bpy.context.view_layer.update()
+            if coalesced:
+                scheduler.solve_pending()
+        bpy.context.view_layer.update()
+
+    def solve_count(self):
+        """How many times the engine has solved for this object's binding."""
+        binding = session.lookup(self.obj.name, mesh_io.topology_signature(self.obj.data))
+        return binding.deformer.stats.deform_calls
+
+    def check_drag(self, expected, coalesced):
+        """A drag's solve count, and that it ends with `expected` in the mesh."""
+        self.reset()
+        before = self.solve_count()
+        self.drag(coalesced)
+        return {
+            "moves": DRAG_MOVES,
+            "solves": self.solve_count() - before,
+            **self._compare(expected),
+        }
+
     def check(self, expected):
         """That an update puts `expected` (the engine's (n, 3) solution) in the mesh."""
         self.reset()
         self.move()
+        return {"mode": self.mode, **self._compare(expected)}
+
+    def _compare(self, expected):
         positions = scene.evaluated_positions(self.obj)
         case = self.case
         handle_miss = np.linalg.norm(positions[case.handle] - case.targets, axis=1).max()
         fixed_miss = np.linalg.norm(positions[case.fixed] - case.vertices[case.fixed], axis=1).max()
         return {
-            "mode": self.mode,
             "largest_displacement": float(
                 np.linalg.norm(positions - case.vertices, axis=1).max() / case.scale
             ),

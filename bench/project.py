@@ -5,6 +5,10 @@
 - ``update_naive`` / ``update_lse``: one handle update end to end through Blender
   (``live.py``): the Empty moved → the extension's handler → solve → positions
   in the mesh, evaluated.
+- ``drag_synchronous`` / ``drag_coalesced``: ``live.DRAG_MOVES`` rapid Empty
+  moves of a ``naive`` object, an update after each (``live.py``): solved at
+  every update, or coalesced as interactive Blender does for solves slower than
+  a frame (forced here), into one solve by the timer at the last pose.
 - ``deform_naive`` / ``deform_lse``: the engine's part of it alone,
   ``deform(targets)`` on a bound deformer, to show where an update's time goes.
 - ``arap_iteration``: one local/global iteration, warm-started from the previous
@@ -28,6 +32,10 @@ from laplace_addon.core import LaplacianDeformer, cotangent_laplacian, factorize
 
 BIND_METHODS = ("naive", "lse", "arap")
 UPDATE_METHODS = ("naive", "lse")
+# The drags measure scheduling (how many solves an update sequence costs), so
+# the cheapest method serves; coalescing is forced whatever its speed.
+DRAG_METHOD = "naive"
+DRAG_KINDS = ("synchronous", "coalesced")
 
 
 def free_vertices(case):
@@ -45,6 +53,7 @@ class Project:
     phases = (
         *(f"bind_{m}" for m in BIND_METHODS),
         *(f"update_{m}" for m in UPDATE_METHODS),
+        *(f"drag_{k}" for k in DRAG_KINDS),
         *(f"deform_{m}" for m in UPDATE_METHODS),
         "arap_iteration",
         "arap_first_iteration",
@@ -57,6 +66,7 @@ class Project:
         self.targets = case.targets
         self.deformers = {}
         self.live = {}
+        self.drags = set()
         self.floors = {}
         self.arap_one = None
         self.result = None
@@ -76,9 +86,9 @@ class Project:
         free = free_vertices(self.case)
         return laplacian.tocsr()[free][:, free]
 
-    def setup(self, phase):
-        kind, _, method = phase.partition("_")
-        if kind == "update" and method not in self.live:
+    def _live(self, method):
+        """The Blender object bound for `method`, registering the add-on for the first one."""
+        if method not in self.live:
             import laplace_addon
 
             from . import scene
@@ -89,6 +99,15 @@ class Project:
                 laplace_addon.register()
                 self.registered = laplace_addon
             self.live[method] = LiveUpdate(self.case, method)
+        return self.live[method]
+
+    def setup(self, phase):
+        kind, _, method = phase.partition("_")
+        if kind == "update":
+            self._live(method)
+        elif kind == "drag":
+            self._live(DRAG_METHOD)
+            self.drags.add(method)
         elif kind == "deform" and method not in self.deformers:
             self.deformers[method] = self.deformer(method)
         elif kind == "arap" and self.arap_one is None:
@@ -102,6 +121,8 @@ class Project:
         kind, _, method = phase.partition("_")
         if kind == "update":
             self.live[method].reset()
+        elif kind == "drag":
+            self.live[DRAG_METHOD].reset()
         elif phase == "arap_iteration":
             self.arap_one.deform(self.targets, warm_start=False)
 
@@ -111,6 +132,8 @@ class Project:
             self.deformers[method] = self.deformer(method)
         elif kind == "update":
             self.live[method].move()
+        elif kind == "drag":
+            self.live[DRAG_METHOD].drag(coalesced=method == "coalesced")
         elif kind == "deform":
             self.deformers[method].deform(self.targets)
         elif phase == "arap_iteration":
@@ -127,12 +150,16 @@ class Project:
             self.registered = None
 
     def facts(self):
-        """Per-method constraint misses and what the live updates wrote."""
+        """Per-method constraint misses, what the live updates wrote, the drags' solve counts."""
         facts = {}
         for method, live in self.live.items():
             if method not in self.deformers:
                 self.deformers[method] = self.deformer(method)
-            facts[f"update_{method}"] = live.check(self.deformers[method].deform(self.targets))
+            expected = self.deformers[method].deform(self.targets)
+            facts[f"update_{method}"] = live.check(expected)
+            if method == DRAG_METHOD:
+                for kind in sorted(self.drags):
+                    facts[f"drag_{kind}"] = live.check_drag(expected, kind == "coalesced")
         if self.result is not None:
             facts["arap"] = {
                 "constraint_miss": self.arap_one.residual(self.result, self.targets)

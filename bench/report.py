@@ -29,8 +29,10 @@ COUNTERPARTS = {
     **{phase: ("blender.update", "libigl.iteration", FLOOR_OF[phase]) for phase in UPDATE_PHASES},
 }
 EXPENSIVE_PHASES = (*BIND_PHASES, "blender.bind", "libigl.precompute")
-# The engine's part of an update: its memory is that of the update it is part of.
-NO_MEMORY_PHASES = ("project.deform_naive", "project.deform_lse")
+DRAG_PHASES = ("project.drag_synchronous", "project.drag_coalesced")
+# The engine's part of an update, and drags of the updates measured already:
+# their memory is that of the update.
+NO_MEMORY_PHASES = ("project.deform_naive", "project.deform_lse", *DRAG_PHASES)
 
 LABELS = {
     "project.bind_naive": "project bind, naive",
@@ -38,6 +40,8 @@ LABELS = {
     "project.bind_arap": "project bind, arap",
     "project.update_naive": "project update, naive",
     "project.update_lse": "project update, lse",
+    "project.drag_synchronous": "project drag, naive, synchronous",
+    "project.drag_coalesced": "project drag, naive, coalesced",
     "project.deform_naive": "… of which engine deform, naive",
     "project.deform_lse": "… of which engine deform, lse",
     "project.arap_iteration": "project ARAP iteration (warm)",
@@ -237,6 +241,30 @@ def case_table(case):
     return markdown_table(header, rows)
 
 
+def coalescing_table(result):
+    """Per case: each drag's solve count and median, and coalesced ÷ synchronous ("" if none)."""
+    rows = []
+    for case in result["cases"]:
+        facts, phases = case["facts"]["project"], case["phases"]
+        if not all(phase in phases for phase in DRAG_PHASES):
+            continue
+        cells = [case["name"]]
+        for phase in DRAG_PHASES:
+            drag = facts[phase.removeprefix("project.")]
+            cells.append(
+                f"{drag['solves']} / {drag['moves']} · {_seconds(phases[phase]['median_s'])}"
+            )
+        synchronous, coalesced = (phases[phase]["median_s"] for phase in DRAG_PHASES)
+        rows.append([*cells, _ratio(coalesced / synchronous)])
+    header = [
+        "case",
+        "synchronous: solves / moves · median",
+        "coalesced: solves / moves · median",
+        "coalesced ÷ synchronous",
+    ]
+    return markdown_table(header, rows) if rows else ""
+
+
 def growth_table(result):
     rows = [
         [LABELS.get(phase, phase), f"{entry['exponent']:.2f}"]
@@ -304,6 +332,14 @@ def render(result):
             f"{case['name']}: {case['vertices']:,} vertices, {case['triangles']:,} triangles, "
             f"{case['fixed']:,} fixed, {case['handle']:,} handle; {outcome}",
             case_table(case),
+        ]
+    coalescing = coalescing_table(result)
+    if coalescing:
+        parts += [
+            "",
+            "Coalescing (Empty moves in a row, an update after each; coalesced: the interactive"
+            " path forced, then the timer run once):",
+            coalescing,
         ]
     if result["growth"]:
         parts += ["", "Growth with the vertex count (tubes):", growth_table(result)]

@@ -20,8 +20,9 @@ pytestmark = pytest.mark.blender
 SIZES = (300, 600)
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 PROJECT_PHASES = {
-    "bind_naive", "bind_lse", "bind_arap", "update_naive", "update_lse", "deform_naive",
-    "deform_lse", "arap_iteration", "arap_first_iteration", "floor_naive", "floor_laplacian",
+    "bind_naive", "bind_lse", "bind_arap", "update_naive", "update_lse", "drag_synchronous",
+    "drag_coalesced", "deform_naive", "deform_lse", "arap_iteration", "arap_first_iteration",
+    "floor_naive", "floor_laplacian",
 }  # fmt: skip
 PHASES = (
     {f"project.{p}" for p in PROJECT_PHASES}
@@ -113,6 +114,12 @@ def test_systems_really_deformed(run):
             assert live["largest_displacement"] > 0.1
             assert live["mesh_vs_engine"] < 1e-5  # float32 mesh vs float64 engine
             assert live["constraint_miss"] < 1e-5
+        project = case["facts"]["project"]
+        synchronous, coalesced = project["drag_synchronous"], project["drag_coalesced"]
+        assert synchronous["solves"] == synchronous["moves"] == coalesced["moves"] > 1
+        assert coalesced["solves"] == 1  # at the last pose: its mesh is the engine's below
+        for drag in (synchronous, coalesced):
+            assert drag["mesh_vs_engine"] < 1e-5 and drag["constraint_miss"] < 1e-5
         assert case["facts"]["libigl"]["constraint_miss"] < 1e-9
 
 
@@ -136,7 +143,7 @@ def test_convergence_answers_follow_from_the_curves(run):
 
 def test_printed_report_names_every_case(run):
     result, printed, _ = run
-    assert "Targets" in printed
+    assert "Targets" in printed and "Coalescing" in printed
     for case in result["cases"]:
         assert case["name"] in printed
 
