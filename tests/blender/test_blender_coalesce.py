@@ -92,6 +92,11 @@ def test_slow_updates_coalesce_into_one_solve_at_the_latest_pose(
     assert deform_calls(obj) == calls + 1 and scheduler.pending_names() == set()
     assert obj.laplace_deform.status == ""
 
+    # Having returned None the timer is gone; the next drag registers it again.
+    bpy.app.timers.unregister(scheduler.solve_pending)
+    drag(empty, start + 1.0)
+    assert timer_waits() and deform_calls(obj) == calls + 1
+
 
 def test_fast_updates_stay_synchronous(bound_strip, interactive):
     obj, empty = bound_strip
