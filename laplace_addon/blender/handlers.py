@@ -55,7 +55,7 @@ def on_frame_change(scene, depsgraph):
 
 @persistent
 def on_data_reloaded(*_args):
-    scheduler.clear()
+    scheduler.reset()
     session.clear()
 
 
@@ -86,5 +86,5 @@ def unregister():
     for handler_list, handler in _HANDLERS:
         for registered in [item for item in handler_list if _same_handler(item, handler)]:
             handler_list.remove(registered)
-    scheduler.cancel()
+    scheduler.reset()
     session.clear()

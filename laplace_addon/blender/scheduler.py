@@ -15,8 +15,9 @@ renders need the frame's shape before it is drawn) and background mode, which
 is also how the ``bpy`` module runs, where timers never fire.
 
 Pending objects are kept by name, never by reference: references die on undo
-and file load. The timer is not persistent, so Blender drops it on file load;
-``clear`` drops the pending names then.
+and file load, where the handlers call ``reset``. The timer is registered as
+persistent and ``reset`` unregisters it itself: the ``bpy`` 4.2 module crashes
+at exit after Blender has dropped a non-persistent Python timer on file load.
 """
 
 import time
@@ -87,7 +88,7 @@ def defer(obj):
     """Mark `obj` for the timer, and register the timer unless it already waits."""
     _pending.add(obj.name)
     if not bpy.app.timers.is_registered(solve_pending):
-        bpy.app.timers.register(solve_pending, first_interval=0.0, persistent=False)
+        bpy.app.timers.register(solve_pending, first_interval=0.0, persistent=True)
 
 
 def solve_pending():
@@ -128,14 +129,13 @@ def _solve_timed(obj, depsgraph, warm_start):
     _pending.discard(obj.name)  # solved now, or nothing to solve: the timer need not
 
 
-def clear():
-    """Forget pending objects and measured solve times (file load, undo, redo)."""
-    _pending.clear()
-    _last_solve_seconds.clear()
+def reset():
+    """Unregister the timer if it waits; forget pending objects and measured solve times.
 
-
-def cancel():
-    """Unregister the timer if it waits and forget everything (add-on unregister)."""
+    On file load, undo and redo (the names may now stand for other data) and
+    on add-on unregister.
+    """
     if bpy.app.timers.is_registered(solve_pending):
         bpy.app.timers.unregister(solve_pending)
-    clear()
+    _pending.clear()
+    _last_solve_seconds.clear()
