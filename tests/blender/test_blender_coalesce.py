@@ -5,6 +5,8 @@ add-on never defers; these tests make it take the interactive path
 (``scheduler.interactive``) and call the timer's callback themselves.
 """
 
+import math
+
 import bpy
 import numpy as np
 import pytest
@@ -33,8 +35,14 @@ def interactive(monkeypatch):
     monkeypatch.setattr(scheduler, "interactive", lambda: True)
 
 
+def every_solve_is_fast(monkeypatch):
+    """Whatever the machine's load: no solve exceeds the budget."""
+    monkeypatch.setattr(scheduler, "FRAME_BUDGET_SECONDS", math.inf)
+
+
 def every_solve_is_slow(monkeypatch):
-    monkeypatch.setattr(scheduler, "FRAME_BUDGET_SECONDS", 0.0)
+    """Every solve exceeds the budget, even an object's first (unmeasured) one."""
+    monkeypatch.setattr(scheduler, "FRAME_BUDGET_SECONDS", -math.inf)
 
 
 def deform_calls(obj):
@@ -68,10 +76,11 @@ def test_slow_updates_coalesce_into_one_solve_at_the_latest_pose(
 ):
     obj, empty = bound_strip
     start = empty.location.z
-    # The shape a synchronous update gives at the drag's last pose, and back.
+    # The shape a synchronous update gives at the drag's last pose, then elsewhere.
+    every_solve_is_fast(monkeypatch)
     move_to(empty, start + 0.2 * MOVES)
     expected = positions(obj)
-    move_to(empty, start + 0.1)  # measured: this solve took longer than the budget below
+    move_to(empty, start + 0.1)
     before = positions(obj)
     every_solve_is_slow(monkeypatch)
     calls = deform_calls(obj)
@@ -98,8 +107,9 @@ def test_slow_updates_coalesce_into_one_solve_at_the_latest_pose(
     assert timer_waits() and deform_calls(obj) == calls + 1
 
 
-def test_fast_updates_stay_synchronous(bound_strip, interactive):
+def test_fast_updates_stay_synchronous(bound_strip, interactive, monkeypatch):
     obj, empty = bound_strip
+    every_solve_is_fast(monkeypatch)
     calls = deform_calls(obj)
 
     drag(empty, empty.location.z)
@@ -110,7 +120,6 @@ def test_fast_updates_stay_synchronous(bound_strip, interactive):
 
 def test_background_mode_stays_synchronous_however_slow(bound_strip, monkeypatch):
     obj, empty = bound_strip
-    move_to(empty, empty.location.z + 0.1)
     every_solve_is_slow(monkeypatch)
     calls = deform_calls(obj)
 
@@ -129,7 +138,6 @@ def test_frame_changes_stay_synchronous_however_slow(bound_strip, interactive, m
     empty.location.z += 1.0
     empty.keyframe_insert("location", frame=5)
     empty.location = start
-    bpy.context.scene.frame_set(2)  # measured
     every_solve_is_slow(monkeypatch)
 
     bpy.context.scene.frame_set(5)
@@ -140,7 +148,6 @@ def test_frame_changes_stay_synchronous_however_slow(bound_strip, interactive, m
 
 def test_a_failure_at_timer_time_goes_to_the_status(bound_strip, interactive, monkeypatch):
     obj, empty = bound_strip
-    move_to(empty, empty.location.z + 0.1)
     every_solve_is_slow(monkeypatch)
     drag(empty, empty.location.z)
     before = positions(obj)
@@ -159,8 +166,6 @@ def test_objects_deleted_or_no_longer_live_are_skipped(bound_strip, interactive,
     other_empty = set_up_handles(other, method="lse")
     activate(other)
     assert bpy.ops.laplace.bind() == {"FINISHED"}
-    for handle in (empty, other_empty):
-        move_to(handle, handle.location.z + 0.1)
     every_solve_is_slow(monkeypatch)
     drag(empty, empty.location.z)
     drag(other_empty, other_empty.location.z)
@@ -177,10 +182,12 @@ def test_objects_deleted_or_no_longer_live_are_skipped(bound_strip, interactive,
 
 def test_loading_a_file_drops_the_pending_solves(bound_strip, interactive, monkeypatch, tmp_path):
     obj, empty = bound_strip
-    move_to(empty, empty.location.z + 0.1)
+    every_solve_is_fast(monkeypatch)
+    move_to(empty, empty.location.z + 0.1)  # measured
     path = str(tmp_path / "pending.blend")
     bpy.ops.wm.save_as_mainfile(filepath=path)
-    every_solve_is_slow(monkeypatch)
+    # Measured solves are slow, unmeasured ones fast.
+    monkeypatch.setattr(scheduler, "FRAME_BUDGET_SECONDS", 0.0)
     drag(empty, empty.location.z)
     assert timer_waits()
 
@@ -201,7 +208,6 @@ def test_unregister_removes_the_waiting_timer(empty_scene, monkeypatch):
         empty = set_up_handles(obj, method="lse")
         activate(obj)
         assert bpy.ops.laplace.bind() == {"FINISHED"}
-        move_to(empty, empty.location.z + 0.1)
         every_solve_is_slow(monkeypatch)
         drag(empty, empty.location.z)
         assert timer_waits()
