@@ -1,7 +1,8 @@
 """This project's measurements on one case.
 
 - ``bind_naive`` / ``bind_lse`` / ``bind_arap``: ``LaplacianDeformer(...)`` for the
-  case's fixed vertices and handle (Laplacian, systems, factorizations).
+  case's fixed vertices and handle, as the extension's Bind builds it (Laplacian,
+  systems, factorizations, and the responses to the handle's affine map).
 - ``update_naive`` / ``update_lse``: one handle update end to end through Blender
   (``live.py``): the Empty moved → the extension's handler → solve → positions
   in the mesh, evaluated.
@@ -10,7 +11,9 @@
   every update, or coalesced as interactive Blender does for solves slower than
   a frame (forced here), into one solve by the timer at the last pose.
 - ``deform_naive`` / ``deform_lse``: the engine's part of it alone,
-  ``deform(targets)`` on a bound deformer, to show where an update's time goes.
+  ``deform_affine(motion)`` on a bound deformer, to show where an update's time goes.
+- ``targets_naive`` / ``targets_lse``: ``deform(targets)``, the handle given as
+  positions rather than a map (scripts, the CLI): a backend solve.
 - ``arap_iteration``: one local/global iteration, warm-started from the previous
   result (``deform(targets)`` with ``max_iterations=1`` after an untimed one):
   the cost of every iteration after the first, and of a frame while dragging.
@@ -55,6 +58,7 @@ class Project:
         *(f"update_{m}" for m in UPDATE_METHODS),
         *(f"drag_{k}" for k in DRAG_KINDS),
         *(f"deform_{m}" for m in UPDATE_METHODS),
+        *(f"targets_{m}" for m in UPDATE_METHODS),
         "arap_iteration",
         "arap_first_iteration",
         "floor_naive",
@@ -73,9 +77,11 @@ class Project:
         self.registered = None
 
     def deformer(self, method, **options):
+        """Bound as the extension binds: the handle is one group moved by an affine map."""
         return LaplacianDeformer(
             self.case.vertices, self.case.triangles, self.case.fixed, self.case.handle,
-            method=method, **options,
+            method=method, affine_groups=np.zeros(len(self.case.handle), dtype=np.int64),
+            **options,
         )  # fmt: skip
 
     def _floor_matrix(self, kind):
@@ -108,7 +114,7 @@ class Project:
         elif kind == "drag":
             self._live(DRAG_METHOD)
             self.drags.add(method)
-        elif kind == "deform" and method not in self.deformers:
+        elif kind in ("deform", "targets") and method not in self.deformers:
             self.deformers[method] = self.deformer(method)
         elif kind == "arap" and self.arap_one is None:
             self.arap_one = self.deformer("arap", max_iterations=1, tolerance=0.0)
@@ -135,6 +141,8 @@ class Project:
         elif kind == "drag":
             self.live[DRAG_METHOD].drag(coalesced=method == "coalesced")
         elif kind == "deform":
+            self.deformers[method].deform_affine(self.case.motion[None])
+        elif kind == "targets":
             self.deformers[method].deform(self.targets)
         elif phase == "arap_iteration":
             self.result = self.arap_one.deform(self.targets, warm_start=True)

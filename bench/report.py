@@ -13,6 +13,8 @@ UPDATE_PHASES = (
     "project.update_lse",
     "project.deform_naive",
     "project.deform_lse",
+    "project.targets_naive",
+    "project.targets_lse",
     "project.arap_iteration",
     "project.arap_first_iteration",
 )
@@ -21,6 +23,8 @@ FLOOR_OF = {
     "project.update_lse": "project.floor_naive",
     "project.deform_naive": "project.floor_naive",
     "project.deform_lse": "project.floor_naive",
+    "project.targets_naive": "project.floor_naive",
+    "project.targets_lse": "project.floor_naive",
     "project.arap_iteration": "project.floor_laplacian",
     "project.arap_first_iteration": "project.floor_laplacian",
 }
@@ -32,7 +36,13 @@ EXPENSIVE_PHASES = (*BIND_PHASES, "blender.bind", "libigl.precompute")
 DRAG_PHASES = ("project.drag_synchronous", "project.drag_coalesced")
 # The engine's part of an update, and drags of the updates measured already:
 # their memory is that of the update.
-NO_MEMORY_PHASES = ("project.deform_naive", "project.deform_lse", *DRAG_PHASES)
+NO_MEMORY_PHASES = (
+    "project.deform_naive",
+    "project.deform_lse",
+    "project.targets_naive",
+    "project.targets_lse",
+    *DRAG_PHASES,
+)
 
 LABELS = {
     "project.bind_naive": "project bind, naive",
@@ -42,8 +52,10 @@ LABELS = {
     "project.update_lse": "project update, lse",
     "project.drag_synchronous": "project drag, naive, synchronous",
     "project.drag_coalesced": "project drag, naive, coalesced",
-    "project.deform_naive": "… of which engine deform, naive",
-    "project.deform_lse": "… of which engine deform, lse",
+    "project.deform_naive": "… of which engine deform_affine, naive",
+    "project.deform_lse": "… of which engine deform_affine, lse",
+    "project.targets_naive": "engine deform(targets), naive",
+    "project.targets_lse": "engine deform(targets), lse",
     "project.arap_iteration": "project ARAP iteration (warm)",
     "project.arap_first_iteration": "project ARAP first guess + 1 iteration",
     "project.floor_naive": "floor: solve 3 RHS, L̄ᵀL̄",

@@ -21,7 +21,8 @@ SIZES = (300, 600)
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 PROJECT_PHASES = {
     "bind_naive", "bind_lse", "bind_arap", "update_naive", "update_lse", "drag_synchronous",
-    "drag_coalesced", "deform_naive", "deform_lse", "arap_iteration", "arap_first_iteration",
+    "drag_coalesced", "deform_naive", "deform_lse", "targets_naive", "targets_lse",
+    "arap_iteration", "arap_first_iteration",
     "floor_naive", "floor_laplacian",
 }  # fmt: skip
 PHASES = (
