@@ -19,7 +19,11 @@ no per-edge 3×3 temporaries are formed. With k_ij = w_ij e_ij and c_i = Σ_j k_
     A_i = v'_i c_iᵀ − Σ_j v'_j k_ijᵀ,         b_i = ½ R_i c_i + ½ Σ_j R_j k_ij,
     E   = Σ_ij w_ij ‖e'_ij‖² + Σ_ij w_ij ‖e_ij‖² − 2 Σ_i tr(R_iᵀ A_i),
 
-the last making the energy a by-product of the local step.
+the last making the energy a by-product of the local step. A and R are held
+component-major, (9, cells) with row 3a + b holding entry (a, b) of every
+cell, the layout the local step streams over (rotations.py): A's rows 3a…3a+2
+are one sparse product with the column v'_a, b's column a one with R's rows
+3a…3a+2, so neither is ever transposed or copied into (cells, 3, 3) form.
 
 Negative cotangent weights (obtuse angles) are kept, as libigl keeps them,
 except where they would make a cell's rest covariance A_i = Σ_j w_ij e_ij e_ijᵀ
@@ -39,7 +43,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .laplacian import laplacian_from_edges
-from .rotations import closest_rotations
+from .rotations import closest_rotation_components
 from .scatter import scatter_sum
 
 
@@ -66,6 +70,22 @@ def rest_stable_weights(rest, edges, weights):
     stable = weights.copy()
     stable[touched & (weights < 0)] = 0.0
     return stable
+
+
+def _spread(cells, vectors, cell_count):
+    """Index b·cells + i and value k_b for each term's cell i and 3-vector k, term-major.
+
+    Parameters
+    ----------
+    cells : (t,) int64 cell indices
+    vectors : (t, 3) float64
+    cell_count : int
+
+    Returns
+    -------
+    indices : (3t,) int64, values : (3t,) float64
+    """
+    return (cells[:, None] + np.arange(3) * cell_count).ravel(), vectors.ravel()
 
 
 class ArapTerms:
@@ -97,28 +117,44 @@ class ArapTerms:
         tails, heads, half_weights = tails[kept], heads[kept], half_weights[kept]
         rest_edges = rest[tails] - rest[heads]
         spokes = half_weights[:, None] * rest_edges
-        self._spoke_sums = scatter_sum(local[tails], spokes, cell_count)
+        spoke_sums = scatter_sum(local[tails], spokes, cell_count)
 
-        axis = np.arange(3)
-        rows = (3 * local[tails][:, None] + axis).ravel()
-        self._neighbour_spokes = sp.csr_matrix(
-            (spokes.ravel(), (rows, np.repeat(heads, 3))), shape=(3 * cell_count, vertex_count)
+        # Component-major (row 3a + b holds entry (a, b) of every cell): A's rows
+        # 3a…3a+2 are C v'_a reshaped to (3, cells), where C's row b·cells + i holds
+        # c_ib at column i and −k_ijb at each column j.
+        own_rows, own_values = _spread(np.arange(cell_count), spoke_sums, cell_count)
+        spoke_rows, spoke_values = _spread(local[tails], -spokes, cell_count)
+        self._covariance_operator = sp.csr_matrix(
+            (
+                np.concatenate([own_values, spoke_values]),
+                (
+                    np.concatenate([own_rows, spoke_rows]),
+                    np.concatenate([np.repeat(self.active, 3), np.repeat(heads, 3)]),
+                ),
+            ),
+            shape=(3 * cell_count, vertex_count),
         )
         multiplicity = active[edges[:, 0]].astype(float) + active[edges[:, 1]]
         self._deformed_lengths = laplacian_from_edges(edges, multiplicity * weights, vertex_count)
         self._rest_term = float(np.dot(half_weights, (rest_edges**2).sum(axis=1)))
 
-        # b_u = ½ R_u c_u + ½ Σ_j R_j k_uj over half-edges whose tail is unknown.
+        # b_u = ½ R_u c_u + ½ Σ_j R_j k_uj over the half-edges whose tail is unknown:
+        # b_ua = G r_a, r_a the rotation rows 3a…3a+2 flattened (R_iab at b·cells + i).
         row_of = np.full(vertex_count, -1, dtype=np.int64)
         row_of[unknown] = np.arange(len(unknown))
         at_unknown = row_of[tails] >= 0
-        self._unknown_cells = local[unknown]
-        self._rotated_neighbours = sp.csr_matrix(
+        own_columns, own_values = _spread(local[unknown], spoke_sums[local[unknown]], cell_count)
+        spoke_columns, spoke_values = _spread(
+            local[heads[at_unknown]], spokes[at_unknown], cell_count
+        )
+        self._load_operator = sp.csr_matrix(
             (
-                spokes[at_unknown].ravel(),
+                0.5 * np.concatenate([own_values, spoke_values]),
                 (
-                    np.repeat(row_of[tails[at_unknown]], 3),
-                    (3 * local[heads[at_unknown]][:, None] + axis).ravel(),
+                    np.repeat(
+                        np.concatenate([np.arange(len(unknown)), row_of[tails[at_unknown]]]), 3
+                    ),
+                    np.concatenate([own_columns, spoke_columns]),
                 ),
             ),
             shape=(len(unknown), 3 * cell_count),
@@ -130,13 +166,18 @@ class ArapTerms:
         return abs(self._rest_term)
 
     def _covariances(self, positions):
-        mixed = (self._neighbour_spokes @ positions).reshape(-1, 3, 3)
-        own = positions[self.active][:, :, None] * self._spoke_sums[:, None, :]
-        return own - np.swapaxes(mixed, 1, 2)
+        """A_i of the active cells, (9, cells) component-major."""
+        cell_count = len(self.active)
+        covariances = np.empty((9, cell_count))
+        for a in range(3):
+            covariances[3 * a : 3 * a + 3] = (
+                self._covariance_operator @ np.ascontiguousarray(positions[:, a])
+            ).reshape(3, cell_count)
+        return covariances
 
     def _energy(self, positions, rotations, covariances):
         deformed_term = float(np.einsum("na,na->", positions, self._deformed_lengths @ positions))
-        alignment = float(np.einsum("nab,nab->", rotations, covariances))
+        alignment = float(np.einsum("kn,kn->", rotations, covariances))
         return deformed_term + self._rest_term - 2.0 * alignment
 
     def energy(self, positions, rotations):
@@ -149,21 +190,20 @@ class ArapTerms:
         Parameters
         ----------
         positions : (n, 3) float64
-        previous : (a, 3, 3) rotations to warm-start from, or None
+        previous : (9, cells) component-major rotations to warm-start from, or None
 
         Returns
         -------
-        rotations : (a, 3, 3) float64
+        rotations : (9, cells) float64, component-major (row 3a + b holds R_ab)
         energy : float, E(positions, rotations) over the active cells
         """
         covariances = self._covariances(positions)
-        rotations = closest_rotations(covariances, previous)
+        rotations = closest_rotation_components(covariances, previous)
         return rotations, self._energy(positions, rotations, covariances)
 
     def right_hand_side(self, rotations):
-        """The global step's b at the unknowns, (u, 3), for the active cells' rotations."""
-        own = np.einsum(
-            "nab,nb->na", rotations[self._unknown_cells], self._spoke_sums[self._unknown_cells]
-        )
-        neighbours = self._rotated_neighbours @ np.swapaxes(rotations, 1, 2).reshape(-1, 3)
-        return 0.5 * (own + neighbours)
+        """The global step's b at the unknowns, (u, 3), for (9, cells) component-major rotations."""
+        load = np.empty((self._load_operator.shape[0], 3))
+        for a in range(3):
+            load[:, a] = self._load_operator @ rotations[3 * a : 3 * a + 3].ravel()
+        return load

@@ -39,7 +39,12 @@ from .laplacian import (
     row_normalized,
     uniform_edge_weights,
 )
-from .rotations import closest_rotations, rotation_from_vector, vector_from_rotation
+from .rotations import (
+    closest_rotations,
+    rotation_from_vector,
+    to_components,
+    vector_from_rotation,
+)
 from .scatter import scatter_sum
 from .similarity import similarity_operator
 from .solvers import factorize, resolve_backend
@@ -417,9 +422,7 @@ class LaplacianDeformer:
                 weights = rest_stable_weights(self.rest, self.edges, weights)
             self.stats.clamped_weights = int((weights != self.edge_weights).sum())
             laplacian = laplacian_from_edges(self.edges, weights, len(self.rest))
-            self._arap_terms = ArapTerms(
-                self.rest, self.edges, weights, near_unknown, self.unknown
-            )
+            self._arap_terms = ArapTerms(self.rest, self.edges, weights, near_unknown, self.unknown)
             self._rest_load = (laplacian @ self.rest)[self.unknown]
             self._arap = self._system(1, quadratic=laplacian)
             self._handle_groups = _connected_groups(self.handles, self.edges, len(self.rest))
@@ -550,7 +553,7 @@ class LaplacianDeformer:
         return positions[unknown] - self.rest[unknown]
 
     def _harmonic_rotations(self, targets):
-        """Rotations of the active cells for the harmonic initial guess.
+        """Rotations of the active cells for the harmonic initial guess, (9, cells) component-major.
 
         Each connected handle group's best rotation (Kabsch: closest rotation to
         Σ (u − ū)(v − v̄)ᵀ) becomes a rotation vector on its vertices; anchors and
@@ -570,7 +573,7 @@ class LaplacianDeformer:
         vectors = np.zeros_like(self.rest)
         vectors[self.handles] = handle_vectors
         vectors[self.unknown] = self._arap.solve(handle_vectors)
-        return rotation_from_vector(vectors[self._arap_terms.active])
+        return to_components(rotation_from_vector(vectors[self._arap_terms.active]))
 
     def _soft_penalty_energy(self, positions, targets):
         if self.constraints == "hard":

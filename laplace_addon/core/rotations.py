@@ -14,11 +14,16 @@ so ω = H⁻¹ g. H is positive definite near the maximum whenever A has rank �
 (flat 1-rings included), where the iteration converges quadratically: one or
 two steps from a warm start. Away from it (H not positive definite) the step
 falls back to ω = g / |tr B|, the iteration of [Müller, Bender, Chentanez and
-Macklin 2016]. Either way every iterate is a proper rotation, never a
-reflection. A result worse than its warm start, or still moving after the step
-budget (rank-1 A, a far cold start), or stopped at a critical point that is
-no maximum (H not positive definite there: the identity is one for a half
-turn), is finished by the exact SVD,
+Macklin 2016]. The step is applied through the Cayley map instead of exp,
+
+    R ← R cay(ω/2),   cay(u) = I + 2 ([u]× + [u]×²) / (1 + |u|²),
+
+which agrees with exp([ω]×) to second order (so Newton stays quadratic), is an
+exact rotation for every ω, and needs no trigonometry. Either way every
+iterate is a proper rotation, never a reflection. A result worse than its
+warm start, or still moving after the step budget (rank-1 A, a far cold
+start), or stopped at a critical point that is no maximum (H not positive
+definite there: the identity is one for a half turn), is finished by the exact SVD,
 U diag(1, 1, det(UVᵀ)) Vᵀ [Umeyama 1991], so the local step stays a true
 minimizer and the ARAP energy never increases.
 """
@@ -31,6 +36,8 @@ import numpy as np
 # vanishes and the rotations are exact.
 _STEP_TOLERANCE = 1e-5
 _MAX_STEPS = 12
+# Columns per block: a step's temporaries (about 100 rows of _BLOCK float64) fit in L2.
+_BLOCK = 8192
 
 
 def rotation_from_vector(vectors):
@@ -130,58 +137,43 @@ def _newton_update(r, a):
     trace = b00 + b11 + b22
     # Sylvester's criterion: H is positive definite iff its leading minors are.
     positive = (h00 > 0) & (c22 > 0) & (determinant > 1e-12 * np.abs(trace) ** 3)
-    inverse = np.where(positive, 1.0 / np.where(positive, determinant, 1.0), 0.0)
-    fallback = np.where(positive, 0.0, 1.0 / (np.abs(trace) + 1e-300))
-    w0 = (c00 * g0 + c01 * g1 + c02 * g2) * inverse + g0 * fallback
-    w1 = (c01 * g0 + c11 * g1 + c12 * g2) * inverse + g1 * fallback
-    w2 = (c02 * g0 + c12 * g1 + c22 * g2) * inverse + g2 * fallback
+    # u = ω / 2, the Cayley parameter of the step.
+    inverse = np.where(positive, 0.5 / np.where(positive, determinant, 1.0), 0.0)
+    fallback = np.where(positive, 0.0, 0.5 / (np.abs(trace) + 1e-300))
+    u0 = (c00 * g0 + c01 * g1 + c02 * g2) * inverse + g0 * fallback
+    u1 = (c01 * g0 + c11 * g1 + c12 * g2) * inverse + g1 * fallback
+    u2 = (c02 * g0 + c12 * g1 + c22 * g2) * inverse + g2 * fallback
 
-    # E = exp([ω]×) = cos θ I + (sin θ / θ) [ω]× + ((1 − cos θ) / θ²) ω ωᵀ
-    squared = w0 * w0 + w1 * w1 + w2 * w2
-    angle = np.sqrt(squared)
-    small = angle < 1e-6
-    safe = np.where(small, 1.0, angle)
-    sine = np.where(small, 1.0 - squared / 6.0, np.sin(safe) / safe)
-    versine = np.where(small, 0.5 - squared / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
-    cosine = np.where(small, 1.0 - squared / 2.0, np.cos(safe))
-    s0, s1, s2 = sine * w0, sine * w1, sine * w2
-    v0, v1, v2 = versine * w0, versine * w1, versine * w2
+    # E = cay(u) = I + f ([u]× + [u]×²), f = 2 / (1 + |u|²), with [u]×² = u uᵀ − |u|² I.
+    squared = u0 * u0 + u1 * u1 + u2 * u2
+    f = 2.0 / (1.0 + squared)
+    diagonal = 1.0 - f * squared
+    p0, p1, p2 = f * u0, f * u1, f * u2
+    q01, q02, q12 = p0 * u1, p0 * u2, p1 * u2
     e = (
-        cosine + v0 * w0, v0 * w1 - s2, v0 * w2 + s1,
-        v1 * w0 + s2, cosine + v1 * w1, v1 * w2 - s0,
-        v2 * w0 - s1, v2 * w1 + s0, cosine + v2 * w2,
+        diagonal + p0 * u0, q01 - p2, q02 + p1,
+        q01 + p2, diagonal + p1 * u1, q12 - p0,
+        q02 - p1, q12 + p0, diagonal + p2 * u2,
     )  # fmt: skip
     # R ← R E
     updated = np.empty_like(r)
     for i in range(3):
         for k in range(3):
             updated[3 * i + k] = r[3 * i] * e[k] + r[3 * i + 1] * e[3 + k] + r[3 * i + 2] * e[6 + k]
-    return updated, squared, positive
+    return updated, 4.0 * squared, positive
 
 
-def refine_rotations(matrices, initial, max_steps=_MAX_STEPS):
-    """Newton steps on tr(Rᵀ A_i) from `initial`, never ending worse than it.
+def _refine_block(a, r, max_steps):
+    """``refine_rotations`` on one block of columns; r (9, p) is updated in place.
 
-    Parameters
-    ----------
-    matrices : (n, 3, 3) float64, A_i
-    initial : (n, 3, 3) float64 proper rotations to start from
-    max_steps : int, Newton steps at most (fewer once every step is negligible)
-
-    Returns
-    -------
-    rotations : (n, 3, 3) float64, proper rotations with tr(Rᵀ A_i) ≥ tr(initialᵀ A_i)
-    pending : (p,) int64, the matrices still moving when the budget ran out
+    Returns the block's pending columns (int64).
     """
-    count = len(matrices)
-    a = np.ascontiguousarray(matrices.reshape(count, 9).T)
-    r = np.ascontiguousarray(initial.reshape(count, 9).T)
     start_objective = np.einsum("kn,kn->n", r, a)
-    pending = np.arange(count)
+    pending = np.arange(a.shape[1])
     stalled = []
     for step in range(max_steps):
         if step == 0:
-            r, squared, positive = _newton_update(r, a)
+            r[:], squared, positive = _newton_update(r, a)
         else:
             r[:, pending], squared, positive = _newton_update(r[:, pending], a[:, pending])
         moving = squared > _STEP_TOLERANCE**2
@@ -191,19 +183,70 @@ def refine_rotations(matrices, initial, max_steps=_MAX_STEPS):
             break
     scale = np.sqrt(np.einsum("kn,kn->n", a, a))
     objective = np.einsum("kn,kn->n", r, a)
-    rotations = np.ascontiguousarray(r.T).reshape(count, 3, 3)
     worse = np.flatnonzero(objective < start_objective - 1e-12 * scale)
     if len(worse):
-        rotations[worse] = exact_closest_rotations(matrices[worse])
+        r[:, worse] = to_components(exact_closest_rotations(from_components(a[:, worse])))
     stalled = np.setdiff1d(np.concatenate(stalled), worse)
     if len(stalled):
         # Only where the SVD does better: a rank-1 A has a whole circle of best
         # rotations, and the one already held (the identity at rest) is kept.
-        exact = exact_closest_rotations(matrices[stalled])
-        gain = np.einsum("nab,nab->n", exact, matrices[stalled]) - objective[stalled]
+        exact = to_components(exact_closest_rotations(from_components(a[:, stalled])))
+        gain = np.einsum("kn,kn->n", exact, a[:, stalled]) - objective[stalled]
         better = gain > 1e-12 * scale[stalled]
-        rotations[stalled[better]] = exact[better]
-    return rotations, pending
+        r[:, stalled[better]] = exact[:, better]
+    return pending
+
+
+def refine_rotations(matrices, initial, max_steps=_MAX_STEPS):
+    """Newton steps on tr(Rᵀ A_i) from `initial`, never ending worse than it.
+
+    Component-major: row 3a + b of a (9, n) array holds entry (a, b) of all n
+    matrices. The columns are taken in blocks of ``_BLOCK`` so that the step's
+    hundred-odd temporaries stay in cache (about three times faster than
+    whole-array passes at 10⁵ matrices).
+
+    Parameters
+    ----------
+    matrices : (9, n) float64, A_i component-major
+    initial : (9, n) float64 proper rotations to start from, component-major
+    max_steps : int, Newton steps at most (fewer once every step is negligible)
+
+    Returns
+    -------
+    rotations : (9, n) float64, proper rotations with tr(Rᵀ A_i) ≥ tr(initialᵀ A_i)
+    pending : (p,) int64, the matrices still moving when the budget ran out
+    """
+    rotations = np.array(initial, dtype=np.float64, order="C")
+    pending = [
+        start
+        + _refine_block(
+            matrices[:, start : start + _BLOCK], rotations[:, start : start + _BLOCK], max_steps
+        )
+        for start in range(0, matrices.shape[1], _BLOCK)
+    ]
+    return rotations, np.concatenate(pending) if pending else np.empty(0, dtype=np.int64)
+
+
+def closest_rotation_components(matrices, initial=None):
+    """argmax_{R ∈ SO(3)} tr(Rᵀ A_i) for component-major (9, n) A_i, to rounding.
+
+    Parameters
+    ----------
+    matrices : (9, n) float64, A_i component-major (see ``refine_rotations``)
+    initial : (9, n) float64 rotations to start from (the identity if None)
+
+    Returns
+    -------
+    rotations : (9, n) float64, proper rotations (det = +1), component-major
+    """
+    if initial is None:
+        initial = np.repeat(np.eye(3).reshape(9, 1), matrices.shape[1], axis=1)
+    rotations, pending = refine_rotations(matrices, initial)
+    if len(pending):
+        rotations[:, pending] = to_components(
+            exact_closest_rotations(from_components(matrices[:, pending]))
+        )
+    return rotations
 
 
 def closest_rotations(matrices, initial=None):
@@ -218,9 +261,15 @@ def closest_rotations(matrices, initial=None):
     -------
     rotations : (n, 3, 3) float64, proper rotations (det = +1)
     """
-    if initial is None:
-        initial = np.tile(np.eye(3), (len(matrices), 1, 1))
-    rotations, pending = refine_rotations(matrices, initial)
-    if len(pending):
-        rotations[pending] = exact_closest_rotations(matrices[pending])
-    return rotations
+    start = None if initial is None else to_components(initial)
+    return from_components(closest_rotation_components(to_components(matrices), start))
+
+
+def to_components(matrices):
+    """(n, 3, 3) → (9, n) component-major, contiguous."""
+    return np.ascontiguousarray(matrices.reshape(len(matrices), 9).T)
+
+
+def from_components(components):
+    """(9, n) component-major → (n, 3, 3), contiguous."""
+    return np.ascontiguousarray(components.T).reshape(-1, 3, 3)

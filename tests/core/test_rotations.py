@@ -2,11 +2,15 @@
 
 import numpy as np
 
+from laplace_addon.core import rotations as rotations_module
 from laplace_addon.core.rotations import (
+    closest_rotation_components,
     closest_rotations,
     exact_closest_rotations,
+    from_components,
     refine_rotations,
     rotation_from_vector,
+    to_components,
     vector_from_rotation,
 )
 
@@ -50,8 +54,9 @@ def test_a_warm_start_converges_in_two_newton_steps():
     exact = exact_closest_rotations(matrices)
     rng = np.random.default_rng(2)
     warm = exact @ rotation_from_vector(1e-3 * rng.normal(size=(len(matrices), 3)))
-    rotations, pending = refine_rotations(matrices, warm, max_steps=2)
+    refined, pending = refine_rotations(to_components(matrices), to_components(warm), max_steps=2)
     assert len(pending) == 0
+    rotations = from_components(refined)
     np.testing.assert_allclose(
         objective(rotations, matrices), objective(exact, matrices), atol=1e-12
     )
@@ -61,8 +66,11 @@ def test_refinement_never_ends_worse_than_its_start():
     matrices = random_matrices()
     rng = np.random.default_rng(3)
     start = rotation_from_vector(rng.normal(size=(len(matrices), 3)) * 2.0)
-    rotations, _ = refine_rotations(matrices, start, max_steps=1)
+    refined, _ = refine_rotations(to_components(matrices), to_components(start), max_steps=1)
+    rotations = from_components(refined)
     assert (objective(rotations, matrices) >= objective(start, matrices) - 1e-12).all()
+    np.testing.assert_allclose(rotations @ np.swapaxes(rotations, 1, 2) - np.eye(3), 0, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(rotations), 1.0, atol=1e-12)
 
 
 def test_rotation_vectors_round_trip_at_every_angle_including_pi():
@@ -84,3 +92,42 @@ def test_a_half_turn_is_found_from_the_identity():
     half_turn = np.diag([-1.0, -1.0, 1.0])
     matrices = (half_turn @ np.diag([1.0, 2.0, 0.0]))[None]
     np.testing.assert_allclose(closest_rotations(matrices)[0], half_turn, atol=1e-12)
+
+
+def test_blocks_cover_every_column_with_its_own_warm_start(monkeypatch):
+    # Blocks of 300 over 2000 matrices, the last one short: each column must be
+    # refined from its own start and land at the SVD's optimum.
+    monkeypatch.setattr(rotations_module, "_BLOCK", 300)
+    matrices = random_matrices()
+    exact = exact_closest_rotations(matrices)
+    rng = np.random.default_rng(5)
+    warm = exact @ rotation_from_vector(1e-2 * rng.normal(size=(len(matrices), 3)))
+    rotations = from_components(
+        closest_rotation_components(to_components(matrices), to_components(warm))
+    )
+    np.testing.assert_allclose(rotations, exact, atol=1e-9)
+
+
+def test_near_degenerate_and_reflected_matrices_get_the_svd_rotation():
+    # Rank 2 up to 1e-9 (a nearly flat 1-ring), with and without a reflection:
+    # the closest rotation then flips the smallest singular direction.
+    rng = np.random.default_rng(6)
+    u = exact_closest_rotations(rng.normal(size=(500, 3, 3)))
+    v = exact_closest_rotations(rng.normal(size=(500, 3, 3)))
+    singular = np.stack([rng.uniform(1, 2, 500), rng.uniform(0.5, 1, 500), np.full(500, 1e-9)], 1)
+    singular[250:, 2] *= -1.0
+    matrices = u * singular[:, None, :] @ np.swapaxes(v, 1, 2)
+    exact = exact_closest_rotations(matrices)
+    rotations = closest_rotations(matrices)
+    np.testing.assert_allclose(np.linalg.det(rotations), 1.0, atol=1e-12)
+    np.testing.assert_allclose(
+        objective(rotations, matrices), objective(exact, matrices), atol=1e-12
+    )
+    np.testing.assert_allclose(rotations, exact, atol=1e-6)
+
+
+def test_components_round_trip_row_major_entries():
+    matrices = np.arange(18.0).reshape(2, 3, 3)
+    components = to_components(matrices)
+    assert components.shape == (9, 2) and components[3 * 1 + 2, 1] == matrices[1, 1, 2]
+    np.testing.assert_array_equal(from_components(components), matrices)
