@@ -5,7 +5,8 @@
 This is libigl's ``ARAP_ENERGY_TYPE_SPOKES``.
 
 Local step: R_i = argmax tr(R_iᵀ A_i) with A_i = Σ_j w_ij e'_ij e_ijᵀ
-(rotations.py), warm-started from the previous rotations and exact to rounding.
+(rotations.py), warm-started from the previous rotations: Newton steps until one is
+shorter than _LOCAL_STEP_TOLERANCE, one step per iteration nearly everywhere.
 Global step: ∂E/∂v'_i = 0 gives L V' = b with the same positive semidefinite
 cotangent Laplacian L as laplacian.py and
 
@@ -19,10 +20,13 @@ no per-edge 3×3 temporaries are formed. With k_ij = w_ij e_ij and c_i = Σ_j k_
     A_i = v'_i c_iᵀ − Σ_j v'_j k_ijᵀ,         b_i = ½ R_i c_i + ½ Σ_j R_j k_ij,
     E   = Σ_ij w_ij ‖e'_ij‖² + Σ_ij w_ij ‖e_ij‖² − 2 Σ_i tr(R_iᵀ A_i),
 
-the last making the energy a by-product of the local step. A and R are held
+the last making the energy a by-product of the local step. The alignment is
+also linear in V': Σ_i tr(R_iᵀ A_i) = Σ_x v'_x · q_x with q_x = 2 b_x at the
+unknowns, so the energy of any V' for given R is a by-product of the load
+(a warm start's first energy needs no local step). A and R are held
 component-major, (9, cells) with row 3a + b holding entry (a, b) of every
 cell, the layout the local step streams over (rotations.py): A's rows 3a…3a+2
-are one sparse product with the column v'_a, b's column a one with R's rows
+are one sparse product with the column v'_a, q's column a one with R's rows
 3a…3a+2, so neither is ever transposed or copied into (cells, 3, 3) form.
 
 Negative cotangent weights (obtuse angles) are kept, as libigl keeps them,
@@ -45,6 +49,15 @@ import scipy.sparse as sp
 from .laplacian import laplacian_from_edges
 from .rotations import closest_rotation_components
 from .scatter import scatter_sum
+
+# The local step's Newton refinement stops after a step shorter than this (rad),
+# leaving an error of its square's order, ~1e-4 rad: from the previous
+# iteration's rotations that is one step nearly everywhere. Exactness is not
+# needed for the iteration to converge: every step still raises tr(RᵀA), so the
+# energy keeps decreasing, and as the iteration converges the steps shrink and
+# the error, quadratic in them, vanishes with them; the fixed points are those of
+# the exact local step.
+_LOCAL_STEP_TOLERANCE = 1e-2
 
 
 def rest_stable_weights(rest, edges, weights):
@@ -138,26 +151,26 @@ class ArapTerms:
         self._deformed_lengths = laplacian_from_edges(edges, multiplicity * weights, vertex_count)
         self._rest_term = float(np.dot(half_weights, (rest_edges**2).sum(axis=1)))
 
-        # b_u = ½ R_u c_u + ½ Σ_j R_j k_uj over the half-edges whose tail is unknown:
-        # b_ua = G r_a, r_a the rotation rows 3a…3a+2 flattened (R_iab at b·cells + i).
+        # q_x = [x active] R_x c_x − Σ_{active i ∈ N(x)} R_i k_ix on every vertex x the
+        # active cells touch, the unknowns first: q_xa = Q r_a, r_a the rotation rows
+        # 3a…3a+2 flattened (R_iab at b·cells + i). Every active vertex is the head
+        # of a half-edge from an unknown or its own active neighbour, so the heads
+        # are all the rows.
+        self.load_rows = np.concatenate([unknown, np.setdiff1d(heads, unknown)])
+        self._unknown_count = len(unknown)
         row_of = np.full(vertex_count, -1, dtype=np.int64)
-        row_of[unknown] = np.arange(len(unknown))
-        at_unknown = row_of[tails] >= 0
-        own_columns, own_values = _spread(local[unknown], spoke_sums[local[unknown]], cell_count)
-        spoke_columns, spoke_values = _spread(
-            local[heads[at_unknown]], spokes[at_unknown], cell_count
-        )
+        row_of[self.load_rows] = np.arange(len(self.load_rows))
+        own_columns, own_values = _spread(np.arange(cell_count), spoke_sums, cell_count)
+        spoke_columns, spoke_values = _spread(local[tails], -spokes, cell_count)
         self._load_operator = sp.csr_matrix(
             (
-                0.5 * np.concatenate([own_values, spoke_values]),
+                np.concatenate([own_values, spoke_values]),
                 (
-                    np.repeat(
-                        np.concatenate([np.arange(len(unknown)), row_of[tails[at_unknown]]]), 3
-                    ),
+                    np.repeat(np.concatenate([row_of[self.active], row_of[heads]]), 3),
                     np.concatenate([own_columns, spoke_columns]),
                 ),
             ),
-            shape=(len(unknown), 3 * cell_count),
+            shape=(len(self.load_rows), 3 * cell_count),
         )
 
     @property
@@ -175,14 +188,19 @@ class ArapTerms:
             ).reshape(3, cell_count)
         return covariances
 
-    def _energy(self, positions, rotations, covariances):
-        deformed_term = float(np.einsum("na,na->", positions, self._deformed_lengths @ positions))
-        alignment = float(np.einsum("kn,kn->", rotations, covariances))
-        return deformed_term + self._rest_term - 2.0 * alignment
+    def _deformed_term(self, positions):
+        return float(np.einsum("na,na->", positions, self._deformed_lengths @ positions))
 
-    def energy(self, positions, rotations):
-        """E(positions, rotations) over the active cells, without a local step."""
-        return self._energy(positions, rotations, self._covariances(positions))
+    def energy(self, positions, loads):
+        """E(positions, R) over the active cells, for the `loads` of R, without a local step.
+
+        Parameters
+        ----------
+        positions : (n, 3) float64
+        loads : (len(load_rows), 3) float64, ``loads(R)``
+        """
+        alignment = float(np.einsum("na,na->", positions[self.load_rows], loads))
+        return self._deformed_term(positions) + self._rest_term - 2.0 * alignment
 
     def local_step(self, positions, previous=None):
         """Rotations of the active cells for `positions` (n, 3), and the energy there.
@@ -198,12 +216,22 @@ class ArapTerms:
         energy : float, E(positions, rotations) over the active cells
         """
         covariances = self._covariances(positions)
-        rotations = closest_rotation_components(covariances, previous)
-        return rotations, self._energy(positions, rotations, covariances)
+        rotations = closest_rotation_components(
+            covariances, previous, step_tolerance=_LOCAL_STEP_TOLERANCE
+        )
+        alignment = float(np.einsum("kn,kn->", rotations, covariances))
+        return rotations, self._deformed_term(positions) + self._rest_term - 2.0 * alignment
 
-    def right_hand_side(self, rotations):
-        """The global step's b at the unknowns, (u, 3), for (9, cells) component-major rotations."""
-        load = np.empty((self._load_operator.shape[0], 3))
+    def loads(self, rotations):
+        """q(R) on ``load_rows``, (r, 3), for (9, cells) component-major rotations.
+
+        Σ_i tr(R_iᵀ A_i(V')) = Σ_x v'_x · q_x for every V', and q = 2b at the unknowns.
+        """
+        loads = np.empty((len(self.load_rows), 3))
         for a in range(3):
-            load[:, a] = self._load_operator @ rotations[3 * a : 3 * a + 3].ravel()
-        return load
+            loads[:, a] = self._load_operator @ rotations[3 * a : 3 * a + 3].ravel()
+        return loads
+
+    def right_hand_side(self, loads):
+        """The global step's b at the unknowns, (u, 3), from ``loads(R)``."""
+        return 0.5 * loads[: self._unknown_count]

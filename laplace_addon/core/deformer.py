@@ -499,26 +499,29 @@ class LaplacianDeformer:
     def _solve_arap(self, positions, targets, moved, warm_start):
         terms, unknown = self._arap_terms, self.unknown
 
-        def global_step(rotations):
-            load = terms.right_hand_side(rotations) - self._rest_load
+        def global_step(loads):
+            load = terms.right_hand_side(loads) - self._rest_load
             return self.rest[unknown] + self._arap.solve(moved, load)
 
         def local_step(previous):
             rotations, energy = terms.local_step(positions, previous)
             return rotations, energy + self._soft_penalty_energy(positions, targets)
 
+        loads = None
         if warm_start and self._previous is not None:
             # The previous rotations are the local step of the previous positions;
             # only the cells at the moved handles are off, and the first global
             # step starts from them as it would from fresh ones, one local step cheaper.
+            # Their loads give both the energy here and that first step's load.
             positions[unknown], rotations = self._previous
-            energy = terms.energy(positions, rotations)
+            loads = terms.loads(rotations)
+            energy = terms.energy(positions, loads)
             energy += self._soft_penalty_energy(positions, targets)
         else:
             rotations = None
             if self.initial_guess == "harmonic":
                 rotations = self._harmonic_rotations(targets)
-                positions[unknown] = global_step(rotations)
+                positions[unknown] = global_step(terms.loads(rotations))
             rotations, energy = local_step(rotations)
         history = [energy]
         # The energy is a difference of O(scale) terms: below this it is rounding.
@@ -527,8 +530,9 @@ class LaplacianDeformer:
         accelerator = _Anderson(self.anderson_window) if self.anderson_window else None
         iterations = 0
         while iterations < self.max_iterations and abs(history[-1]) > floor:
-            current = positions[unknown].copy()
-            plain = global_step(rotations)
+            current = positions[unknown]
+            plain = global_step(terms.loads(rotations) if loads is None else loads)
+            loads = None
             iterations += 1
             if accelerator:
                 step = accelerator.next(current.ravel(), plain.ravel())
@@ -546,11 +550,11 @@ class LaplacianDeformer:
             history.append(energy)
             if self.tolerance > 0 and history[-2] - energy <= self.tolerance * abs(history[-2]):
                 break
-        self._previous = (positions[unknown].copy(), rotations)
+        self._previous = (positions[unknown], rotations)
         self.stats.iterations = iterations
         self.stats.energy_history = history
         self.stats.energy = history[-1]
-        return positions[unknown] - self.rest[unknown]
+        return self._previous[0] - self.rest[unknown]
 
     def _harmonic_rotations(self, targets):
         """Rotations of the active cells for the harmonic initial guess, (9, cells) component-major.

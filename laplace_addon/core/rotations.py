@@ -163,7 +163,7 @@ def _newton_update(r, a):
     return updated, 4.0 * squared, positive
 
 
-def _refine_block(a, r, max_steps):
+def _refine_block(a, r, max_steps, step_tolerance):
     """``refine_rotations`` on one block of columns; r (9, p) is updated in place.
 
     Returns the block's pending columns (int64).
@@ -176,7 +176,7 @@ def _refine_block(a, r, max_steps):
             r[:], squared, positive = _newton_update(r, a)
         else:
             r[:, pending], squared, positive = _newton_update(r[:, pending], a[:, pending])
-        moving = squared > _STEP_TOLERANCE**2
+        moving = squared > step_tolerance**2
         stalled.append(pending[~moving & ~positive])
         pending = pending[moving]
         if len(pending) == 0:
@@ -197,7 +197,7 @@ def _refine_block(a, r, max_steps):
     return pending
 
 
-def refine_rotations(matrices, initial, max_steps=_MAX_STEPS):
+def refine_rotations(matrices, initial, max_steps=_MAX_STEPS, step_tolerance=_STEP_TOLERANCE):
     """Newton steps on tr(Rᵀ A_i) from `initial`, never ending worse than it.
 
     Component-major: row 3a + b of a (9, n) array holds entry (a, b) of all n
@@ -210,6 +210,7 @@ def refine_rotations(matrices, initial, max_steps=_MAX_STEPS):
     matrices : (9, n) float64, A_i component-major
     initial : (9, n) float64 proper rotations to start from, component-major
     max_steps : int, Newton steps at most (fewer once every step is negligible)
+    step_tolerance : float, rad: a matrix is done after a step shorter than this
 
     Returns
     -------
@@ -217,23 +218,23 @@ def refine_rotations(matrices, initial, max_steps=_MAX_STEPS):
     pending : (p,) int64, the matrices still moving when the budget ran out
     """
     rotations = np.array(initial, dtype=np.float64, order="C")
-    pending = [
-        start
-        + _refine_block(
-            matrices[:, start : start + _BLOCK], rotations[:, start : start + _BLOCK], max_steps
-        )
-        for start in range(0, matrices.shape[1], _BLOCK)
-    ]
+    pending = []
+    for start in range(0, matrices.shape[1], _BLOCK):
+        block = slice(start, start + _BLOCK)
+        moving = _refine_block(matrices[:, block], rotations[:, block], max_steps, step_tolerance)
+        pending.append(start + moving)
     return rotations, np.concatenate(pending) if pending else np.empty(0, dtype=np.int64)
 
 
-def closest_rotation_components(matrices, initial=None):
+def closest_rotation_components(matrices, initial=None, step_tolerance=_STEP_TOLERANCE):
     """argmax_{R ∈ SO(3)} tr(Rᵀ A_i) for component-major (9, n) A_i, to rounding.
 
     Parameters
     ----------
     matrices : (9, n) float64, A_i component-major (see ``refine_rotations``)
     initial : (9, n) float64 rotations to start from (the identity if None)
+    step_tolerance : float, rad, see ``refine_rotations``; the error left is of
+        order its square
 
     Returns
     -------
@@ -241,7 +242,7 @@ def closest_rotation_components(matrices, initial=None):
     """
     if initial is None:
         initial = np.repeat(np.eye(3).reshape(9, 1), matrices.shape[1], axis=1)
-    rotations, pending = refine_rotations(matrices, initial)
+    rotations, pending = refine_rotations(matrices, initial, step_tolerance=step_tolerance)
     if len(pending):
         rotations[:, pending] = to_components(
             exact_closest_rotations(from_components(matrices[:, pending]))

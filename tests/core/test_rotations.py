@@ -131,3 +131,22 @@ def test_components_round_trip_row_major_entries():
     components = to_components(matrices)
     assert components.shape == (9, 2) and components[3 * 1 + 2, 1] == matrices[1, 1, 2]
     np.testing.assert_array_equal(from_components(components), matrices)
+
+
+def test_a_loose_step_tolerance_stops_after_one_step_with_a_quadratic_error():
+    # ARAP's local step: from a warm start 1e-3 rad off, one Newton step is taken
+    # and leaves an error of order (1e-3)², never a worse objective.
+    matrices = random_matrices()
+    exact = exact_closest_rotations(matrices)
+    rng = np.random.default_rng(7)
+    warm = exact @ rotation_from_vector(1e-3 * rng.normal(size=(len(matrices), 3)))
+    refined, pending = refine_rotations(
+        to_components(matrices), to_components(warm), max_steps=1, step_tolerance=1e-2
+    )
+    assert len(pending) == 0
+    rotations = from_components(refined)
+    assert (objective(rotations, matrices) >= objective(warm, matrices) - 1e-12).all()
+    gap = objective(exact, matrices) - objective(rotations, matrices)
+    assert gap.max() <= 1e-6 * np.abs(matrices).max()
+    _, strict_pending = refine_rotations(to_components(matrices), to_components(warm), max_steps=1)
+    assert len(strict_pending) > 0, "the default tolerance asks for a second step here"
