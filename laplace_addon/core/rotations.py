@@ -117,13 +117,22 @@ def exact_closest_rotations(matrices):
 def _newton_update(r, a):
     """One Newton step for component-major rotations r and matrices a, both (9, p).
 
-    Returns the updated rotations (9, p), the squared step lengths |ω|² (p,), and
-    whether H was positive definite (p,): a negligible step where it was not means
-    a critical point that is no maximum (for example the identity for a matrix
-    that is a half turn), not convergence.
+    Returns the updated rotations (9, p), the squared step lengths |ω|² (p,),
+    whether H was positive definite (p,) — a negligible step where it was not
+    means a critical point that is no maximum (for example the identity for a
+    matrix that is a half turn), not convergence — and tr(Rᵀ A) before the step.
     Everything is written out on the nine components, so numpy makes no 3×3
-    temporaries and every operation streams over contiguous rows.
+    temporaries and every operation streams over contiguous rows; the three
+    stages are functions of their own so that each one's temporaries are freed
+    (and their memory, still in cache, reused) before the next.
     """
+    u, positive, trace = _cayley_parameter(r, a)
+    e, squared = _cayley(*u)
+    return _times(r, e), 4.0 * squared, positive, trace
+
+
+def _cayley_parameter(r, a):
+    """u = ω / 2 of the Newton step (three (p,) rows), H positive definite, tr B."""
     # B = Rᵀ A, B_ik = Σ_j R_ji A_jk, component 3i + k.
     b00, b01, b02, b10, b11, b12, b20, b21, b22 = (
         r[i] * a[k] + r[3 + i] * a[3 + k] + r[6 + i] * a[6 + k] for i in range(3) for k in range(3)
@@ -135,16 +144,24 @@ def _newton_update(r, a):
     c01, c02, c12 = h02 * h12 - h01 * h22, h01 * h12 - h02 * h11, h01 * h02 - h00 * h12
     determinant = h00 * c00 + h01 * c01 + h02 * c02
     trace = b00 + b11 + b22
+    magnitude = np.abs(trace)
     # Sylvester's criterion: H is positive definite iff its leading minors are.
-    positive = (h00 > 0) & (c22 > 0) & (determinant > 1e-12 * np.abs(trace) ** 3)
-    # u = ω / 2, the Cayley parameter of the step.
-    inverse = np.where(positive, 0.5 / np.where(positive, determinant, 1.0), 0.0)
-    fallback = np.where(positive, 0.0, 0.5 / (np.abs(trace) + 1e-300))
-    u0 = (c00 * g0 + c01 * g1 + c02 * g2) * inverse + g0 * fallback
-    u1 = (c01 * g0 + c11 * g1 + c12 * g2) * inverse + g1 * fallback
-    u2 = (c02 * g0 + c12 * g1 + c22 * g2) * inverse + g2 * fallback
+    positive = (h00 > 0) & (c22 > 0) & (determinant > 1e-12 * magnitude * magnitude * magnitude)
+    inverse = np.divide(0.5, determinant, out=np.zeros_like(determinant), where=positive)
+    u0 = (c00 * g0 + c01 * g1 + c02 * g2) * inverse
+    u1 = (c01 * g0 + c11 * g1 + c12 * g2) * inverse
+    u2 = (c02 * g0 + c12 * g1 + c22 * g2) * inverse
+    if not positive.all():
+        fallback = np.divide(0.5, magnitude + 1e-300, out=np.zeros_like(magnitude), where=~positive)
+        u0 += g0 * fallback
+        u1 += g1 * fallback
+        u2 += g2 * fallback
+    return (u0, u1, u2), positive, trace
 
-    # E = cay(u) = I + f ([u]× + [u]×²), f = 2 / (1 + |u|²), with [u]×² = u uᵀ − |u|² I.
+
+def _cayley(u0, u1, u2):
+    """E = cay(u) = I + f ([u]× + [u]×²), f = 2 / (1 + |u|²), as nine rows; and |u|²."""
+    # [u]×² = u uᵀ − |u|² I
     squared = u0 * u0 + u1 * u1 + u2 * u2
     f = 2.0 / (1.0 + squared)
     diagonal = 1.0 - f * squared
@@ -155,12 +172,16 @@ def _newton_update(r, a):
         q01 + p2, diagonal + p1 * u1, q12 - p0,
         q02 - p1, q12 + p0, diagonal + p2 * u2,
     )  # fmt: skip
-    # R ← R E
+    return e, squared
+
+
+def _times(r, e):
+    """R E for component-major r (9, p) and E given as nine (p,) rows."""
     updated = np.empty_like(r)
     for i in range(3):
         for k in range(3):
             updated[3 * i + k] = r[3 * i] * e[k] + r[3 * i + 1] * e[3 + k] + r[3 * i + 2] * e[6 + k]
-    return updated, 4.0 * squared, positive
+    return updated
 
 
 def _refine_block(a, r, max_steps, step_tolerance):
@@ -168,14 +189,13 @@ def _refine_block(a, r, max_steps, step_tolerance):
 
     Returns the block's pending columns (int64).
     """
-    start_objective = np.einsum("kn,kn->n", r, a)
     pending = np.arange(a.shape[1])
     stalled = []
     for step in range(max_steps):
         if step == 0:
-            r[:], squared, positive = _newton_update(r, a)
+            r[:], squared, positive, start_objective = _newton_update(r, a)
         else:
-            r[:, pending], squared, positive = _newton_update(r[:, pending], a[:, pending])
+            r[:, pending], squared, positive, _ = _newton_update(r[:, pending], a[:, pending])
         moving = squared > step_tolerance**2
         stalled.append(pending[~moving & ~positive])
         pending = pending[moving]
