@@ -73,12 +73,22 @@ def rest_stable_weights(rest, edges, weights):
     -------
     weights : (k,) float64, a copy; equal to the input where every cell is PSD
     """
-    vectors = rest[edges[:, 0]] - rest[edges[:, 1]]
-    outer = weights[:, None, None] * vectors[:, :, None] * vectors[:, None, :]
-    both = np.concatenate([edges[:, 0], edges[:, 1]])
-    covariances = scatter_sum(both, np.concatenate([outer, outer]), len(rest))
+    # A cell without a negative weight sums PSD outer products: only the others
+    # (about a sixth of a scan's, none of a regular grid's) are examined.
+    candidate = np.zeros(len(rest), dtype=bool)
+    candidate[edges[weights < 0].ravel()] = True
+    cells = np.flatnonzero(candidate)
+    local = np.full(len(rest), -1, dtype=np.int64)
+    local[cells] = np.arange(len(cells))
+    ends = np.concatenate([edges[:, 0], edges[:, 1]])
+    kept = candidate[ends]
+    edge_of = np.concatenate([np.arange(len(edges))] * 2)[kept]
+    vectors = rest[edges[edge_of, 0]] - rest[edges[edge_of, 1]]
+    outer = weights[edge_of, None, None] * vectors[:, :, None] * vectors[:, None, :]
+    covariances = scatter_sum(local[ends[kept]], outer, len(cells))
     eigenvalues = np.linalg.eigvalsh(covariances)
-    indefinite = eigenvalues[:, 0] < -1e-12 * np.abs(eigenvalues).max(axis=1)
+    indefinite = np.zeros(len(rest), dtype=bool)
+    indefinite[cells] = eigenvalues[:, 0] < -1e-12 * np.abs(eigenvalues).max(axis=1)
     touched = indefinite[edges[:, 0]] | indefinite[edges[:, 1]]
     stable = weights.copy()
     stable[touched & (weights < 0)] = 0.0

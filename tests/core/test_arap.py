@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from laplace_addon.core.arap import ArapTerms
+from laplace_addon.core.arap import ArapTerms, rest_stable_weights
 from laplace_addon.core.laplacian import cotangent_edge_weights
 from laplace_addon.core.rotations import from_components, rotation_from_vector, to_components
-from tests.meshes import tube
+from tests.meshes import read_shared_mesh, tube
 
 
 @pytest.fixture(scope="module")
@@ -81,3 +81,20 @@ def test_the_right_hand_side_is_the_papers_load_at_the_unknowns(problem):
     np.add.at(expected, tails, terms_per_edge)
     loads = terms.loads(to_components(rotations))
     np.testing.assert_allclose(terms.right_hand_side(loads), expected[unknown], atol=1e-12)
+
+
+def test_rest_stable_weights_zero_the_negative_weights_of_every_indefinite_cell():
+    # The definition, over every cell: A_i = Σ_j w_ij e_ij e_ijᵀ at rest.
+    vertices, faces = read_shared_mesh("libigl_bunny.off")
+    edges, weights, _ = cotangent_edge_weights(vertices, faces)
+    tails, heads, w = half_edges(edges, weights, np.ones(len(vertices), dtype=bool))
+    vectors = vertices[tails] - vertices[heads]
+    covariances = np.zeros((len(vertices), 3, 3))
+    np.add.at(covariances, tails, w[:, None, None] * vectors[:, :, None] * vectors[:, None, :])
+    eigenvalues = np.linalg.eigvalsh(covariances)
+    indefinite = eigenvalues[:, 0] < -1e-12 * np.abs(eigenvalues).max(axis=1)
+    expected = weights.copy()
+    expected[(indefinite[edges[:, 0]] | indefinite[edges[:, 1]]) & (weights < 0)] = 0.0
+    stable = rest_stable_weights(vertices, edges, weights)
+    assert (stable != weights).sum() > 0
+    np.testing.assert_array_equal(stable, expected)
