@@ -5,7 +5,8 @@
 This is libigl's ``ARAP_ENERGY_TYPE_SPOKES``.
 
 Local step: R_i = argmax tr(R_iᵀ A_i) with A_i = Σ_j w_ij e'_ij e_ijᵀ
-(rotations.py), warm-started from the previous rotations and exact to rounding.
+(rotations.py), warm-started from the previous rotations: Newton steps until one is
+shorter than _LOCAL_STEP_TOLERANCE, one step per iteration nearly everywhere.
 Global step: ∂E/∂v'_i = 0 gives L V' = b with the same positive semidefinite
 cotangent Laplacian L as laplacian.py and
 
@@ -19,7 +20,14 @@ no per-edge 3×3 temporaries are formed. With k_ij = w_ij e_ij and c_i = Σ_j k_
     A_i = v'_i c_iᵀ − Σ_j v'_j k_ijᵀ,         b_i = ½ R_i c_i + ½ Σ_j R_j k_ij,
     E   = Σ_ij w_ij ‖e'_ij‖² + Σ_ij w_ij ‖e_ij‖² − 2 Σ_i tr(R_iᵀ A_i),
 
-the last making the energy a by-product of the local step.
+the last making the energy a by-product of the local step. The alignment is
+also linear in V': Σ_i tr(R_iᵀ A_i) = Σ_x v'_x · q_x with q_x = 2 b_x at the
+unknowns, so the energy of any V' for given R is a by-product of the load
+(a warm start's first energy needs no local step). A and R are held
+component-major, (9, cells) with row 3a + b holding entry (a, b) of every
+cell, the layout the local step streams over (rotations.py): A's rows 3a…3a+2
+are one sparse product with the column v'_a, q's column a one with R's rows
+3a…3a+2, so neither is ever transposed or copied into (cells, 3, 3) form.
 
 Negative cotangent weights (obtuse angles) are kept, as libigl keeps them,
 except where they would make a cell's rest covariance A_i = Σ_j w_ij e_ij e_ijᵀ
@@ -39,8 +47,17 @@ import numpy as np
 import scipy.sparse as sp
 
 from .laplacian import laplacian_from_edges
-from .rotations import closest_rotations
+from .rotations import closest_rotation_components
 from .scatter import scatter_sum
+
+# The local step's Newton refinement stops after a step shorter than this (rad),
+# leaving an error of its square's order, ~1e-4 rad: from the previous
+# iteration's rotations that is one step nearly everywhere. Exactness is not
+# needed for the iteration to converge: every step still raises tr(RᵀA), so the
+# energy keeps decreasing, and as the iteration converges the steps shrink and
+# the error, quadratic in them, vanishes with them; the fixed points are those of
+# the exact local step.
+_LOCAL_STEP_TOLERANCE = 1e-2
 
 
 def rest_stable_weights(rest, edges, weights):
@@ -56,16 +73,42 @@ def rest_stable_weights(rest, edges, weights):
     -------
     weights : (k,) float64, a copy; equal to the input where every cell is PSD
     """
-    vectors = rest[edges[:, 0]] - rest[edges[:, 1]]
-    outer = weights[:, None, None] * vectors[:, :, None] * vectors[:, None, :]
-    both = np.concatenate([edges[:, 0], edges[:, 1]])
-    covariances = scatter_sum(both, np.concatenate([outer, outer]), len(rest))
+    # A cell without a negative weight sums PSD outer products: only the others
+    # (about a sixth of a scan's, none of a regular grid's) are examined.
+    candidate = np.zeros(len(rest), dtype=bool)
+    candidate[edges[weights < 0].ravel()] = True
+    cells = np.flatnonzero(candidate)
+    local = np.full(len(rest), -1, dtype=np.int64)
+    local[cells] = np.arange(len(cells))
+    ends = np.concatenate([edges[:, 0], edges[:, 1]])
+    kept = candidate[ends]
+    edge_of = np.concatenate([np.arange(len(edges))] * 2)[kept]
+    vectors = rest[edges[edge_of, 0]] - rest[edges[edge_of, 1]]
+    outer = weights[edge_of, None, None] * vectors[:, :, None] * vectors[:, None, :]
+    covariances = scatter_sum(local[ends[kept]], outer, len(cells))
     eigenvalues = np.linalg.eigvalsh(covariances)
-    indefinite = eigenvalues[:, 0] < -1e-12 * np.abs(eigenvalues).max(axis=1)
+    indefinite = np.zeros(len(rest), dtype=bool)
+    indefinite[cells] = eigenvalues[:, 0] < -1e-12 * np.abs(eigenvalues).max(axis=1)
     touched = indefinite[edges[:, 0]] | indefinite[edges[:, 1]]
     stable = weights.copy()
     stable[touched & (weights < 0)] = 0.0
     return stable
+
+
+def _spread(cells, vectors, cell_count):
+    """Index b·cells + i and value k_b for each term's cell i and 3-vector k, term-major.
+
+    Parameters
+    ----------
+    cells : (t,) int64 cell indices
+    vectors : (t, 3) float64
+    cell_count : int
+
+    Returns
+    -------
+    indices : (3t,) int64, values : (3t,) float64
+    """
+    return (cells[:, None] + np.arange(3) * cell_count).ravel(), vectors.ravel()
 
 
 class ArapTerms:
@@ -97,31 +140,47 @@ class ArapTerms:
         tails, heads, half_weights = tails[kept], heads[kept], half_weights[kept]
         rest_edges = rest[tails] - rest[heads]
         spokes = half_weights[:, None] * rest_edges
-        self._spoke_sums = scatter_sum(local[tails], spokes, cell_count)
+        spoke_sums = scatter_sum(local[tails], spokes, cell_count)
 
-        axis = np.arange(3)
-        rows = (3 * local[tails][:, None] + axis).ravel()
-        self._neighbour_spokes = sp.csr_matrix(
-            (spokes.ravel(), (rows, np.repeat(heads, 3))), shape=(3 * cell_count, vertex_count)
+        # Component-major (row 3a + b holds entry (a, b) of every cell): A's rows
+        # 3a…3a+2 are C v'_a reshaped to (3, cells), where C's row b·cells + i holds
+        # c_ib at column i and −k_ijb at each column j.
+        own_rows, own_values = _spread(np.arange(cell_count), spoke_sums, cell_count)
+        spoke_rows, spoke_values = _spread(local[tails], -spokes, cell_count)
+        self._covariance_operator = sp.csr_matrix(
+            (
+                np.concatenate([own_values, spoke_values]),
+                (
+                    np.concatenate([own_rows, spoke_rows]),
+                    np.concatenate([np.repeat(self.active, 3), np.repeat(heads, 3)]),
+                ),
+            ),
+            shape=(3 * cell_count, vertex_count),
         )
         multiplicity = active[edges[:, 0]].astype(float) + active[edges[:, 1]]
         self._deformed_lengths = laplacian_from_edges(edges, multiplicity * weights, vertex_count)
         self._rest_term = float(np.dot(half_weights, (rest_edges**2).sum(axis=1)))
 
-        # b_u = ½ R_u c_u + ½ Σ_j R_j k_uj over half-edges whose tail is unknown.
+        # q_x = [x active] R_x c_x − Σ_{active i ∈ N(x)} R_i k_ix on every vertex x the
+        # active cells touch, the unknowns first: q_xa = Q r_a, r_a the rotation rows
+        # 3a…3a+2 flattened (R_iab at b·cells + i). Every active vertex is the head
+        # of a half-edge from an unknown or its own active neighbour, so the heads
+        # are all the rows.
+        self.load_rows = np.concatenate([unknown, np.setdiff1d(heads, unknown)])
+        self._unknown_count = len(unknown)
         row_of = np.full(vertex_count, -1, dtype=np.int64)
-        row_of[unknown] = np.arange(len(unknown))
-        at_unknown = row_of[tails] >= 0
-        self._unknown_cells = local[unknown]
-        self._rotated_neighbours = sp.csr_matrix(
+        row_of[self.load_rows] = np.arange(len(self.load_rows))
+        own_columns, own_values = _spread(np.arange(cell_count), spoke_sums, cell_count)
+        spoke_columns, spoke_values = _spread(local[tails], -spokes, cell_count)
+        self._load_operator = sp.csr_matrix(
             (
-                spokes[at_unknown].ravel(),
+                np.concatenate([own_values, spoke_values]),
                 (
-                    np.repeat(row_of[tails[at_unknown]], 3),
-                    (3 * local[heads[at_unknown]][:, None] + axis).ravel(),
+                    np.repeat(np.concatenate([row_of[self.active], row_of[heads]]), 3),
+                    np.concatenate([own_columns, spoke_columns]),
                 ),
             ),
-            shape=(len(unknown), 3 * cell_count),
+            shape=(len(self.load_rows), 3 * cell_count),
         )
 
     @property
@@ -130,18 +189,28 @@ class ArapTerms:
         return abs(self._rest_term)
 
     def _covariances(self, positions):
-        mixed = (self._neighbour_spokes @ positions).reshape(-1, 3, 3)
-        own = positions[self.active][:, :, None] * self._spoke_sums[:, None, :]
-        return own - np.swapaxes(mixed, 1, 2)
+        """A_i of the active cells, (9, cells) component-major."""
+        cell_count = len(self.active)
+        covariances = np.empty((9, cell_count))
+        for a in range(3):
+            covariances[3 * a : 3 * a + 3] = (
+                self._covariance_operator @ np.ascontiguousarray(positions[:, a])
+            ).reshape(3, cell_count)
+        return covariances
 
-    def _energy(self, positions, rotations, covariances):
-        deformed_term = float(np.einsum("na,na->", positions, self._deformed_lengths @ positions))
-        alignment = float(np.einsum("nab,nab->", rotations, covariances))
-        return deformed_term + self._rest_term - 2.0 * alignment
+    def _deformed_term(self, positions):
+        return float(np.einsum("na,na->", positions, self._deformed_lengths @ positions))
 
-    def energy(self, positions, rotations):
-        """E(positions, rotations) over the active cells, without a local step."""
-        return self._energy(positions, rotations, self._covariances(positions))
+    def energy(self, positions, loads):
+        """E(positions, R) over the active cells, for the `loads` of R, without a local step.
+
+        Parameters
+        ----------
+        positions : (n, 3) float64
+        loads : (len(load_rows), 3) float64, ``loads(R)``
+        """
+        alignment = float(np.einsum("na,na->", positions[self.load_rows], loads))
+        return self._deformed_term(positions) + self._rest_term - 2.0 * alignment
 
     def local_step(self, positions, previous=None):
         """Rotations of the active cells for `positions` (n, 3), and the energy there.
@@ -149,21 +218,30 @@ class ArapTerms:
         Parameters
         ----------
         positions : (n, 3) float64
-        previous : (a, 3, 3) rotations to warm-start from, or None
+        previous : (9, cells) component-major rotations to warm-start from, or None
 
         Returns
         -------
-        rotations : (a, 3, 3) float64
+        rotations : (9, cells) float64, component-major (row 3a + b holds R_ab)
         energy : float, E(positions, rotations) over the active cells
         """
         covariances = self._covariances(positions)
-        rotations = closest_rotations(covariances, previous)
-        return rotations, self._energy(positions, rotations, covariances)
-
-    def right_hand_side(self, rotations):
-        """The global step's b at the unknowns, (u, 3), for the active cells' rotations."""
-        own = np.einsum(
-            "nab,nb->na", rotations[self._unknown_cells], self._spoke_sums[self._unknown_cells]
+        rotations = closest_rotation_components(
+            covariances, previous, step_tolerance=_LOCAL_STEP_TOLERANCE
         )
-        neighbours = self._rotated_neighbours @ np.swapaxes(rotations, 1, 2).reshape(-1, 3)
-        return 0.5 * (own + neighbours)
+        alignment = float(np.einsum("kn,kn->", rotations, covariances))
+        return rotations, self._deformed_term(positions) + self._rest_term - 2.0 * alignment
+
+    def loads(self, rotations):
+        """q(R) on ``load_rows``, (r, 3), for (9, cells) component-major rotations.
+
+        Σ_i tr(R_iᵀ A_i(V')) = Σ_x v'_x · q_x for every V', and q = 2b at the unknowns.
+        """
+        loads = np.empty((len(self.load_rows), 3))
+        for a in range(3):
+            loads[:, a] = self._load_operator @ rotations[3 * a : 3 * a + 3].ravel()
+        return loads
+
+    def right_hand_side(self, loads):
+        """The global step's b at the unknowns, (u, 3), from ``loads(R)``."""
+        return 0.5 * loads[: self._unknown_count]
