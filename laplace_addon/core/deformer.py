@@ -15,6 +15,8 @@ weighted least squares, a penalty w² ‖v'_c − u_c‖² per constrained verte
   δ_i is given back its rest length and V' re-solved with the naive system.
 - ``arap`` — As-Rigid-As-Possible [Sorkine and Alexa 2007] (arap.py): local
   rotations / global Poisson solve on the factored cotangent Laplacian,
+  accelerated by L-BFGS with that factor as its initial inverse Hessian (so
+  an unaccelerated step is exactly a local/global iteration) and
   warm-started from the previous result.
 
 What is solved is only the part that can move: vertices outside ``roi``, in a
@@ -59,6 +61,10 @@ INITIAL_GUESSES = ("harmonic", "rest")
 # Precomputed affine responses are dense (unknowns × 4 or 12 per group): kept
 # only while they fit in this, beyond it ``deform_affine`` solves as ``deform``.
 AFFINE_RESPONSE_BYTES = 256 * 2**20
+# ARAP's line search: Armijo's sufficient-decrease fraction, and the shortest
+# step tried before the iteration stops as converged to rounding.
+_ARMIJO = 1e-4
+_SHORTEST_STEP = 1.0 / 64
 
 
 @dataclasses.dataclass
@@ -109,14 +115,22 @@ class _ReducedSystem:
     ----------
     lower_block : (u, u) sparse, the lower triangle of the SPD Q_uu
     handle_coupling : (u, h) sparse, the map from handle displacements to the load
+    keep_matrix : keep Q_uu for ``residual`` (ARAP's gradient), else only its factor
     """
 
-    def __init__(self, lower_block, handle_coupling, backend):
+    def __init__(self, lower_block, handle_coupling, backend, keep_matrix=False):
         start = time.perf_counter()
         self.factorization = factorize(lower_block, backend)
         self.factor_seconds = time.perf_counter() - start
         self.handle_coupling = handle_coupling
         self.responses = None
+        self.matrix = None
+        if keep_matrix:
+            self.matrix = (lower_block + sp.tril(lower_block, k=-1).T).tocsr()
+
+    def residual(self, displacement, handle_displacement, extra):
+        """Q_uu d_u − (load of the handles + extra): half the energy's gradient in d_u."""
+        return self.matrix @ displacement - self.handle_coupling @ handle_displacement - extra
 
     def precompute_responses(self, motion_basis):
         """Solve once for each column of the (h·dofs, c) handle-displacement basis."""
@@ -163,35 +177,38 @@ def _connected_groups(members, edges, vertex_count):
     return groups
 
 
-class _Anderson:
-    """Anderson acceleration (type II) of a fixed-point map x ↦ g(x) [Walker and Ni 2011].
+class _Lbfgs:
+    """L-BFGS directions [Nocedal 1980] with the factored system as initial inverse Hessian.
 
-    x_{k+1} = g_k − ΔG θ,  θ = argmin ‖f_k − ΔF θ‖,  f = g − x, over the last
-    `window` differences. As in [Peng et al. 2018] the caller checks the energy
-    and calls ``reset`` when an accelerated step fails to lower it.
+    For fixed rotations the ARAP energy is quadratic in the unknowns with
+    Hessian 2Q, so the initial direction −Q⁻¹ r (r = ½∇E) is exactly the
+    local/global step [Liu, Bouaziz and Kavan 2017]; the last `memory` pairs of
+    steps s and gradient changes y correct it for how the rotations move with
+    the positions. Pairs without positive curvature are skipped, which keeps
+    every direction a descent direction.
     """
 
-    def __init__(self, window):
-        self.window = window
-        self.reset()
+    def __init__(self, memory, inverse):
+        self.memory = memory
+        self.inverse = inverse
+        self.pairs = []
 
-    def reset(self):
-        self._previous = None
-        self._g_differences = []
-        self._f_differences = []
+    def direction(self, gradient):
+        q = gradient.copy()
+        alphas = []
+        for step, change, rho in reversed(self.pairs):
+            alphas.append(rho * np.vdot(step, q))
+            q -= alphas[-1] * change
+        direction = self.inverse(q)
+        for (step, change, rho), alpha in zip(self.pairs, reversed(alphas), strict=True):
+            direction += (alpha - rho * np.vdot(change, direction)) * step
+        return -direction
 
-    def next(self, x, g):
-        f = g - x
-        if self._previous is not None:
-            self._g_differences.append(g - self._previous[0])
-            self._f_differences.append(f - self._previous[1])
-            del self._g_differences[: -self.window]
-            del self._f_differences[: -self.window]
-        self._previous = (g, f)
-        if not self._f_differences:
-            return g
-        theta = np.linalg.lstsq(np.stack(self._f_differences, 1), f, rcond=None)[0]
-        return g - np.stack(self._g_differences, 1) @ theta
+    def update(self, step, change):
+        curvature = np.vdot(step, change)
+        if self.memory and curvature > 1e-10 * np.linalg.norm(step) * np.linalg.norm(change):
+            self.pairs.append((step, change, 1.0 / curvature))
+            del self.pairs[: -self.memory]
 
 
 def _interleaved(vertex_indices):
@@ -222,9 +239,8 @@ class LaplacianDeformer:
         mesh as rotation vectors by the factored Laplacian, then one global
         step: rotation-aware at the cost of one extra solve) or "rest" (the rest
         shape with the handles moved, as libigl and CGAL start)
-    anderson_window : ``arap`` only, Anderson acceleration of the local/global
-        fixed-point iteration with this many past steps [Peng et al. 2018]; 0
-        runs plain local/global iterations
+    lbfgs_memory : ``arap`` only, L-BFGS acceleration of the local/global
+        iteration with this many past steps; 0 runs plain local/global iterations
     affine_groups : optional (len(handles),) int ≥ 0, the group of each handle
         vertex when the handles move as groups of affine maps (``deform_affine``);
         ``naive`` and ``lse`` then precompute their responses to those maps
@@ -251,7 +267,7 @@ class LaplacianDeformer:
         tolerance=1e-4,
         scale_correction=True,
         initial_guess="harmonic",
-        anderson_window=5,
+        lbfgs_memory=5,
         affine_groups=None,
     ):
         start = time.perf_counter()
@@ -289,9 +305,9 @@ class LaplacianDeformer:
         self.tolerance = tolerance
         self.scale_correction = bool(scale_correction)
         self.initial_guess = validation.choice(initial_guess, "initial_guess", INITIAL_GUESSES)
-        if int(anderson_window) != anderson_window or anderson_window < 0:
-            raise ValueError(f"anderson_window must be a whole number ≥ 0, got {anderson_window}")
-        self.anderson_window = int(anderson_window)
+        if int(lbfgs_memory) != lbfgs_memory or lbfgs_memory < 0:
+            raise ValueError(f"lbfgs_memory must be a whole number ≥ 0, got {lbfgs_memory}")
+        self.lbfgs_memory = int(lbfgs_memory)
         self.backend = resolve_backend(backend)
 
         self.stats = DeformerStats(
@@ -409,7 +425,7 @@ class LaplacianDeformer:
         diagonal[dofs] = self.soft_weight**2
         return sp.diags(diagonal)
 
-    def _system(self, dofs_per_vertex, rows_operator=None, quadratic=None):
+    def _system(self, dofs_per_vertex, rows_operator=None, quadratic=None, keep_matrix=False):
         """Reduce, factor and count an energy over vertex blocks of `dofs_per_vertex`.
 
         The energy is either ‖A d‖² with `rows_operator` A, whose Q = AᵀA is only
@@ -437,7 +453,7 @@ class LaplacianDeformer:
         # Only the lower triangle goes on: the full block is freed before factoring.
         lower = sp.tril(block, format="csr")
         del block
-        system = _ReducedSystem(lower, coupling, self.backend)
+        system = _ReducedSystem(lower, coupling, self.backend, keep_matrix)
         self.stats.factorizations += 1
         self.stats.factor_seconds += system.factor_seconds
         return system
@@ -467,7 +483,7 @@ class LaplacianDeformer:
             laplacian = laplacian_from_edges(self.edges, weights, len(self.rest))
             self._arap_terms = ArapTerms(self.rest, self.edges, weights, near_unknown, self.unknown)
             self._rest_load = (laplacian @ self.rest)[self.unknown]
-            self._arap = self._system(1, quadratic=laplacian)
+            self._arap = self._system(1, quadratic=laplacian, keep_matrix=True)
             self._handle_groups = _connected_groups(self.handles, self.edges, len(self.rest))
 
     def _bind_affine_responses(self):
@@ -607,64 +623,81 @@ class LaplacianDeformer:
         return self._naive.solve(moved, load, motion=naive_motion)
 
     def _solve_arap(self, positions, targets, moved, warm_start):
-        terms, unknown = self._arap_terms, self.unknown
+        terms, unknown, system = self._arap_terms, self.unknown, self._arap
+        rest = self.rest[unknown]
 
-        def global_step(loads):
-            load = terms.right_hand_side(loads) - self._rest_load
-            return self.rest[unknown] + self._arap.solve(moved, load)
+        def extra(loads):
+            return terms.right_hand_side(loads) - self._rest_load
 
-        def local_step(previous):
+        def local_step(displacement, previous):
+            """E(V') = min_R E(V', R) at the displacement d, and its rotations."""
+            positions[unknown] = rest + displacement
             rotations, energy = terms.local_step(positions, previous)
             return rotations, energy + self._soft_penalty_energy(positions, targets)
 
         loads = None
         if warm_start and self._previous is not None:
             # The previous rotations are the local step of the previous positions;
-            # only the cells at the moved handles are off, and the first global
-            # step starts from them as it would from fresh ones, one local step cheaper.
-            # Their loads give both the energy here and that first step's load.
-            positions[unknown], rotations = self._previous
+            # only the cells at the moved handles are off, and the first step
+            # starts from them as it would from fresh ones, one local step cheaper.
+            # Their loads give both the energy here and the first gradient.
+            previous_positions, rotations = self._previous
+            displacement = previous_positions - rest
+            positions[unknown] = previous_positions
             loads = terms.loads(rotations)
-            energy = terms.energy(positions, loads)
-            energy += self._soft_penalty_energy(positions, targets)
+            energy = terms.energy(positions, loads) + self._soft_penalty_energy(positions, targets)
         else:
             rotations = None
+            displacement = np.zeros_like(rest)
             if self.initial_guess == "harmonic":
                 rotations = self._harmonic_rotations(targets)
-                positions[unknown] = global_step(terms.loads(rotations))
-            rotations, energy = local_step(rotations)
+                displacement = system.solve(moved, extra(terms.loads(rotations)))
+            rotations, energy = local_step(displacement, rotations)
         history = [energy]
         # The energy is a difference of O(scale) terms: below this it is rounding.
         # (It can be negative: cotangent weights of obtuse angles are.)
         floor = 1e-13 * terms.energy_scale
-        accelerator = _Anderson(self.anderson_window) if self.anderson_window else None
+        lbfgs = _Lbfgs(self.lbfgs_memory, system.factorization.solve)
+        gradient = step = None
         iterations = 0
         while iterations < self.max_iterations and abs(history[-1]) > floor:
-            current = positions[unknown]
-            plain = global_step(terms.loads(rotations) if loads is None else loads)
+            # Half the gradient at d, by the envelope theorem that of E(·, R) for
+            # the rotations of d: Q d − the load of the handles and of R.
+            if loads is None:
+                loads = terms.loads(rotations)
+            previous_gradient = gradient
+            gradient = system.residual(displacement, moved, extra(loads))
             loads = None
+            if step is not None:
+                lbfgs.update(step, gradient - previous_gradient)
+            direction = lbfgs.direction(gradient)
+            slope = 2.0 * np.vdot(gradient, direction)
+            # Backtracking to Armijo's sufficient decrease. The unaccelerated step
+            # (length 1 without history) always passes it, so only an accelerated
+            # direction can trip this safeguard.
+            length = 1.0
+            while True:
+                candidate = displacement + length * direction
+                candidate_rotations, candidate_energy = local_step(candidate, rotations)
+                if candidate_energy <= energy + _ARMIJO * length * slope:
+                    break
+                if length <= _SHORTEST_STEP:
+                    break
+                length *= 0.5
+            if candidate_energy > energy:
+                positions[unknown] = rest + displacement  # no descent left but rounding
+                break
             iterations += 1
-            if accelerator:
-                step = accelerator.next(current.ravel(), plain.ravel())
-                positions[unknown] = step.reshape(-1, 3)
-            else:
-                positions[unknown] = plain
-            candidate, energy = local_step(rotations)
-            if accelerator and energy > history[-1]:
-                # Peng et al.'s safeguard: an extrapolation that raised the energy
-                # is replaced by the plain local/global step, which cannot.
-                accelerator.reset()
-                positions[unknown] = plain
-                candidate, energy = local_step(rotations)
-            rotations = candidate
+            step = candidate - displacement
+            displacement, rotations, energy = candidate, candidate_rotations, candidate_energy
             history.append(energy)
             if self.tolerance > 0 and history[-2] - energy <= self.tolerance * abs(history[-2]):
                 break
-        self._previous = (positions[unknown], rotations)
+        self._previous = (rest + displacement, rotations)
         self.stats.iterations = iterations
         self.stats.energy_history = history
         self.stats.energy = history[-1]
-        return self._previous[0] - self.rest[unknown]
+        return displacement
 
     def _harmonic_rotations(self, targets):
         """Rotations of the active cells for the harmonic initial guess, (9, cells) component-major.

@@ -45,7 +45,7 @@ def bind(mesh, **changes):
         ({"max_iterations": 0}, "max_iterations must be a whole number"),
         ({"max_iterations": 2.5}, "max_iterations must be a whole number"),
         ({"tolerance": -1e-3}, "tolerance must be ≥ 0"),
-        ({"anderson_window": -1}, "anderson_window must be a whole number"),
+        ({"lbfgs_memory": -1}, "lbfgs_memory must be a whole number"),
         ({"initial_guess": "random"}, "unknown initial_guess 'random'"),
         ({"roi": [0, 100]}, r"roi index vertices 0\.\.100"),
     ],

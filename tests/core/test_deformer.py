@@ -80,9 +80,9 @@ def test_arap_converges_to_a_rigid_rotation_of_every_constraint():
     assert abs(moved - expected).max() <= 1e-6 * diagonal(vertices)
 
 
-@pytest.mark.parametrize("anderson_window", [0, 5])
+@pytest.mark.parametrize("lbfgs_memory", [0, 5])
 @pytest.mark.parametrize("initial_guess", ["rest", "harmonic"])
-def test_arap_energy_never_increases(small_tube, initial_guess, anderson_window):
+def test_arap_energy_never_increases(small_tube, initial_guess, lbfgs_memory):
     vertices, faces, anchors, handles = small_tube
     deformer = LaplacianDeformer(
         vertices,
@@ -93,13 +93,14 @@ def test_arap_energy_never_increases(small_tube, initial_guess, anderson_window)
         max_iterations=40,
         tolerance=0,
         initial_guess=initial_guess,
-        anderson_window=anderson_window,
+        lbfgs_memory=lbfgs_memory,
     )
     deformer.deform(twisted_targets(vertices, handles, degrees=120))
     history = np.array(deformer.stats.energy_history)
-    assert len(history) == 41
     assert (np.diff(history) <= 1e-12 * history[0]).all()
     assert history[-1] < history[0]
+    # With tolerance 0 it stops early only where no descent is left but rounding.
+    assert len(history) == 41 or history[-2] - history[-1] <= 1e-8 * history[0]
 
 
 def test_harmonic_initial_guess_starts_near_the_arap_minimum(small_tube):
@@ -302,7 +303,7 @@ def test_arap_agrees_with_libigl_on_the_botsch_sorkine_cases(name):
         max_iterations=iterations,
         tolerance=0,
         initial_guess="rest",
-        anderson_window=0,
+        lbfgs_memory=0,
     )
     ours = deformer.deform(targets, warm_start=False)
     assert deformer.stats.iterations == iterations
