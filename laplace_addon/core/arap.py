@@ -5,8 +5,8 @@
 This is libigl's ``ARAP_ENERGY_TYPE_SPOKES``.
 
 Local step: R_i = argmax tr(R_iᵀ A_i) with A_i = Σ_j w_ij e'_ij e_ijᵀ
-(rotations.py), warm-started from the previous rotations: Newton steps until one is
-shorter than _LOCAL_STEP_TOLERANCE, one step per iteration nearly everywhere.
+(rotations.py), warm-started from the previous rotations: one Newton step per
+iteration (_LOCAL_STEP_TOLERANCE).
 Global step: ∂E/∂v'_i = 0 gives L V' = b with the same positive semidefinite
 cotangent Laplacian L as laplacian.py and
 
@@ -50,14 +50,14 @@ from .laplacian import laplacian_from_edges
 from .rotations import closest_rotation_components
 from .scatter import scatter_sum
 
-# The local step's Newton refinement stops after a step shorter than this (rad),
-# leaving an error of its square's order, ~1e-4 rad: from the previous
-# iteration's rotations that is one step nearly everywhere. Exactness is not
-# needed for the iteration to converge: every step still raises tr(RᵀA), so the
-# energy keeps decreasing, and as the iteration converges the steps shrink and
-# the error, quadratic in them, vanishes with them; the fixed points are those of
-# the exact local step.
-_LOCAL_STEP_TOLERANCE = 1e-2
+# The local step takes one Newton step from the previous iteration's rotations:
+# no step counts as still moving (an infinite tolerance). It leaves an error of
+# the order of the step's square, which exactness would spend a second full pass
+# on nearly every cell to remove; the iteration does not need it: every step
+# still raises tr(RᵀA) (or the SVD replaces it), so the energy keeps decreasing,
+# the error shrinks with the steps as the iteration converges, and the fixed
+# points are those of the exact local step.
+_LOCAL_STEP_TOLERANCE = np.inf
 
 
 def rest_stable_weights(rest, edges, weights):

@@ -484,6 +484,7 @@ class LaplacianDeformer:
             self._arap_terms = ArapTerms(self.rest, self.edges, weights, near_unknown, self.unknown)
             self._rest_load = (laplacian @ self.rest)[self.unknown]
             self._arap = self._system(1, quadratic=laplacian, keep_matrix=True)
+            self._arap_rest = self.rest[self.unknown]
             self._handle_groups = _connected_groups(self.handles, self.edges, len(self.rest))
 
     def _bind_affine_responses(self):
@@ -572,14 +573,14 @@ class LaplacianDeformer:
             # exactly, not an iterate converging to it from where the last drag left.
             self._previous = None
             self.stats.energy = 0.0
+        elif len(self.unknown) and self.method == "arap":
+            self._solve_arap(positions, targets, moved, warm_start)
         elif len(self.unknown):
             if self.method == "naive":
                 motion = None if transforms is None else affine.motion_coordinates(transforms, 1)
                 displacement = self._naive.solve(moved, motion=motion)
-            elif self.method == "lse":
-                displacement = self._solve_lse(moved, transforms)
             else:
-                displacement = self._solve_arap(positions, targets, moved, warm_start)
+                displacement = self._solve_lse(moved, transforms)
             positions[self.unknown] = self.rest[self.unknown] + displacement
         self.stats.deform_calls += 1
         self.stats.solve_seconds = time.perf_counter() - start
@@ -623,8 +624,9 @@ class LaplacianDeformer:
         return self._naive.solve(moved, load, motion=naive_motion)
 
     def _solve_arap(self, positions, targets, moved, warm_start):
+        """Iterate from the warm start or the first guess; the result is left in `positions`."""
         terms, unknown, system = self._arap_terms, self.unknown, self._arap
-        rest = self.rest[unknown]
+        rest = self._arap_rest
 
         def extra(loads):
             return terms.right_hand_side(loads) - self._rest_load
@@ -641,9 +643,8 @@ class LaplacianDeformer:
             # only the cells at the moved handles are off, and the first step
             # starts from them as it would from fresh ones, one local step cheaper.
             # Their loads give both the energy here and the first gradient.
-            previous_positions, rotations = self._previous
-            displacement = previous_positions - rest
-            positions[unknown] = previous_positions
+            displacement, rotations = self._previous
+            positions[unknown] = rest + displacement
             loads = terms.loads(rotations)
             energy = terms.energy(positions, loads) + self._soft_penalty_energy(positions, targets)
         else:
@@ -693,11 +694,10 @@ class LaplacianDeformer:
             history.append(energy)
             if self.tolerance > 0 and history[-2] - energy <= self.tolerance * abs(history[-2]):
                 break
-        self._previous = (rest + displacement, rotations)
+        self._previous = (displacement, rotations)
         self.stats.iterations = iterations
         self.stats.energy_history = history
         self.stats.energy = history[-1]
-        return displacement
 
     def _harmonic_rotations(self, targets):
         """Rotations of the active cells for the harmonic initial guess, (9, cells) component-major.

@@ -194,6 +194,11 @@ def _refine_block(a, r, max_steps, step_tolerance):
     for step in range(max_steps):
         if step == 0:
             r[:], squared, positive, start_objective = _newton_update(r, a)
+        elif 2 * len(pending) > a.shape[1]:
+            # Most columns still move: stepping the whole block (the settled ones
+            # only refine further) is cheaper than gathering and scattering them.
+            r[:], squared, positive, _ = _newton_update(r, a)
+            squared, positive = squared[pending], positive[pending]
         else:
             r[:, pending], squared, positive, _ = _newton_update(r[:, pending], a[:, pending])
         moving = squared > step_tolerance**2

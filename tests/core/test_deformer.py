@@ -4,7 +4,7 @@ import igl
 import numpy as np
 import pytest
 
-from laplace_addon.core import LaplacianDeformer, cotangent_laplacian, row_normalized
+from laplace_addon.core import LaplacianDeformer, arap, cotangent_laplacian, row_normalized
 from tests.meshes import (
     diagonal,
     grid,
@@ -281,7 +281,9 @@ def libigl_arap(vertices, faces, fixed, fixed_positions, iterations):
 
 
 @pytest.mark.parametrize("name", ["bar", "cactus", "cylinder"])
-def test_arap_agrees_with_libigl_on_the_botsch_sorkine_cases(name):
+def test_arap_agrees_with_libigl_on_the_botsch_sorkine_cases(name, monkeypatch):
+    # libigl's local step is an exact SVD; with exact local steps the iterates match.
+    monkeypatch.setattr(arap, "_LOCAL_STEP_TOLERANCE", 1e-5)
     vertices, faces, labels, matrix = read_botsch_case(name)
     anchors, handles = np.flatnonzero(labels == 0), np.flatnonzero(labels == 2)
     targets = vertices[handles] @ matrix[:3, :3].T + matrix[:3, 3]
@@ -308,6 +310,21 @@ def test_arap_agrees_with_libigl_on_the_botsch_sorkine_cases(name):
     ours = deformer.deform(targets, warm_start=False)
     assert deformer.stats.iterations == iterations
     assert abs(ours - theirs).max() <= 1e-3 * diagonal(vertices)
+
+
+def test_one_newton_step_local_steps_converge_to_the_exact_local_steps_fixed_point(monkeypatch):
+    vertices, faces, labels, matrix = read_botsch_case("cactus")
+    anchors, handles = np.flatnonzero(labels == 0), np.flatnonzero(labels == 2)
+    targets = vertices[handles] @ matrix[:3, :3].T + matrix[:3, 3]
+
+    def converged():
+        return LaplacianDeformer(
+            vertices, faces, anchors, handles, method="arap", max_iterations=300, tolerance=0
+        ).deform(targets, warm_start=False)
+
+    one_step = converged()
+    monkeypatch.setattr(arap, "_LOCAL_STEP_TOLERANCE", 1e-5)
+    assert abs(one_step - converged()).max() <= 1e-5 * diagonal(vertices)
 
 
 @pytest.mark.parametrize("name", ["bar", "cactus"])
