@@ -168,20 +168,9 @@ class ArapTerms:
         # are all the rows.
         self.load_rows = np.concatenate([unknown, np.setdiff1d(heads, unknown)])
         self._unknown_count = len(unknown)
-        row_of = np.full(vertex_count, -1, dtype=np.int64)
-        row_of[self.load_rows] = np.arange(len(self.load_rows))
-        own_columns, own_values = _spread(np.arange(cell_count), spoke_sums, cell_count)
-        spoke_columns, spoke_values = _spread(local[tails], -spokes, cell_count)
-        self._load_operator = sp.csr_matrix(
-            (
-                np.concatenate([own_values, spoke_values]),
-                (
-                    np.repeat(np.concatenate([row_of[self.active], row_of[heads]]), 3),
-                    np.concatenate([own_columns, spoke_columns]),
-                ),
-            ),
-            shape=(len(self.load_rows), 3 * cell_count),
-        )
+        # The same entries as A's operator, transposed: C's entry at (b·cells + i, x)
+        # is the coefficient of R_i's row-b component in q_x.
+        self._load_operator = self._covariance_operator.T.tocsr()[self.load_rows]
 
     @property
     def energy_scale(self):

@@ -328,7 +328,6 @@ class LaplacianDeformer:
             edges, edge_weights, mollified = uniform_edge_weights(self.triangles)
         self.stats.mollified_triangles = mollified
         self.edges, self.edge_weights = edges, edge_weights
-        self.laplacian = laplacian_from_edges(edges, edge_weights, count)
         self._adjacency = sp.csr_matrix(
             (np.ones(2 * len(edges)), (edges.ravel(), edges[:, ::-1].ravel())), shape=(count, count)
         )
@@ -461,8 +460,9 @@ class LaplacianDeformer:
     def _bind_systems(self):
         near_unknown = self._near_unknown()
         self._rows = np.flatnonzero(near_unknown)
-        normalized = row_normalized(self.laplacian)
         if self.method in ("naive", "lse"):
+            laplacian = laplacian_from_edges(self.edges, self.edge_weights, len(self.rest))
+            normalized = row_normalized(laplacian)
             self._rows_operator = normalized[self._rows]
             self._deltas = normalized @ self.rest
         if self.method == "naive" or (self.method == "lse" and self.scale_correction):
