@@ -115,18 +115,17 @@ class _ReducedSystem:
     ----------
     lower_block : (u, u) sparse, the lower triangle of the SPD Q_uu
     handle_coupling : (u, h) sparse, the map from handle displacements to the load
-    keep_matrix : keep Q_uu for ``residual`` (ARAP's gradient), else only its factor
+    matrix : the whole (u, u) Q_uu to keep for ``residual`` (ARAP's gradient), or
+        None to keep only the factor
     """
 
-    def __init__(self, lower_block, handle_coupling, backend, keep_matrix=False):
+    def __init__(self, lower_block, handle_coupling, backend, matrix=None):
         start = time.perf_counter()
         self.factorization = factorize(lower_block, backend)
         self.factor_seconds = time.perf_counter() - start
         self.handle_coupling = handle_coupling
         self.responses = None
-        self.matrix = None
-        if keep_matrix:
-            self.matrix = (lower_block + sp.tril(lower_block, k=-1).T).tocsr()
+        self.matrix = matrix
 
     def residual(self, displacement, handle_displacement, extra):
         """Q_uu d_u − (load of the handles + extra): half the energy's gradient in d_u."""
@@ -449,10 +448,12 @@ class LaplacianDeformer:
                 ),
                 shape=(len(unknown), len(handles)),
             )
-        # Only the lower triangle goes on: the full block is freed before factoring.
+        # Only the lower triangle goes on: unless kept, the full block is freed
+        # before factoring.
         lower = sp.tril(block, format="csr")
+        kept = block.tocsr() if keep_matrix else None
         del block
-        system = _ReducedSystem(lower, coupling, self.backend, keep_matrix)
+        system = _ReducedSystem(lower, coupling, self.backend, kept)
         self.stats.factorizations += 1
         self.stats.factor_seconds += system.factor_seconds
         return system
