@@ -15,13 +15,13 @@ import time
 import numpy as np
 
 from ..core import LaplacianDeformer
+from ..core.affine import transformed
 from . import mesh_io, preferences
 from .guard import handlers_paused
 from .session import (
     REST_ATTRIBUTE,
     ROLE_ANCHOR,
     constraints_from_roles,
-    handle_targets,
     vertex_roles,
 )
 
@@ -252,7 +252,9 @@ def deform_object(
         deformer = LaplacianDeformer(
             rest, triangles, layout.anchors, layout.handles, roi=layout.roi, **options
         )
-        targets = handle_targets(rest, layout.handles, layout.handle_ids, matrices)
+        targets = transformed(
+            rest[layout.handles], layout.handle_ids, np.asarray(matrices, dtype=np.float64)
+        )
         positions = deformer.deform(targets, warm_start=False)
     except ValueError as error:
         raise DeformError(f"cannot deform '{obj.name}': {error}") from error

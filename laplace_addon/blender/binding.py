@@ -240,24 +240,30 @@ def current_binding(obj):
     return binding
 
 
+def _live_state(obj, depsgraph):
+    """(deltas, local matrices, whether a solve is due) of `obj`'s handles; see ``needs_solve``."""
+    settings = obj.laplace_deform
+    check_writable(obj)
+    check_handles(obj)
+    deltas, local_matrices = handle_deltas(obj, depsgraph)
+    cached = session.lookup_name(obj.name)
+    if cached is not None and cached.options != solver_settings(settings):
+        return deltas, local_matrices, True  # a solver setting changed: show its result now
+    due = not all(
+        is_recorded(handle.solved_matrix)
+        and matrices_close(current, matrix_from_row_major(handle.solved_matrix))
+        for handle, current in zip(settings.handles, local_matrices, strict=True)
+    )
+    return deltas, local_matrices, due
+
+
 def needs_solve(obj, depsgraph=None):
     """True if a handle moved or a solver setting changed since `obj`'s last live solve.
 
     Costs no solve: it compares the handles' matrices with the recorded ones.
     Raises ``DeformError`` when the object cannot be solved now.
     """
-    settings = obj.laplace_deform
-    check_writable(obj)
-    check_handles(obj)
-    _, local_matrices = handle_deltas(obj, depsgraph)
-    cached = session.lookup_name(obj.name)
-    if cached is not None and cached.options != solver_settings(settings):
-        return True  # a solver setting changed: show its result now
-    return not all(
-        is_recorded(handle.solved_matrix)
-        and matrices_close(current, matrix_from_row_major(handle.solved_matrix))
-        for handle, current in zip(settings.handles, local_matrices, strict=True)
-    )
+    return _live_state(obj, depsgraph)[2]
 
 
 def solve_live(obj, depsgraph=None, force=False, warm_start=None):
@@ -270,9 +276,9 @@ def solve_live(obj, depsgraph=None, force=False, warm_start=None):
     Raises ``DeformError`` when the object cannot be solved now; the mesh is untouched.
     """
     settings = obj.laplace_deform
-    if not needs_solve(obj, depsgraph) and not force:
+    deltas, local_matrices, due = _live_state(obj, depsgraph)
+    if not due and not force:
         return False
-    deltas, local_matrices = handle_deltas(obj, depsgraph)
     binding = current_binding(obj)
     if warm_start is None:
         warm_start = preferences.current().warm_start

@@ -19,7 +19,6 @@ import dataclasses
 import numpy as np
 
 from ..core import LaplacianDeformer
-from ..core.affine import transformed
 
 ROLE_OUTSIDE = -1
 ROLE_FREE = 0
@@ -81,23 +80,6 @@ def constraints_from_roles(roles):
         handle_ids=roles[handles] - ROLE_FIRST_HANDLE,
         roi=roi,
     )
-
-
-def handle_targets(rest, handles, handle_ids, matrices):
-    """Each handle vertex's rest position transformed by its handle's 4×4 matrix.
-
-    Parameters
-    ----------
-    rest : (n, 3) float64 rest positions
-    handles : (h,) int indices of the handle vertices
-    handle_ids : (h,) int, the handle each vertex belongs to
-    matrices : (k, 4, 4) float64 affine transforms, row-major, acting on column vectors
-
-    Returns
-    -------
-    (h, 3) float64 targets, M[:3, :3] p + M[:3, 3] for each vertex p
-    """
-    return transformed(rest[handles], handle_ids, np.asarray(matrices, dtype=np.float64))
 
 
 @dataclasses.dataclass

@@ -418,11 +418,6 @@ class LaplacianDeformer:
         """Vertices that are unknown or adjacent to one: the rows/cells that can change."""
         return self._unknown_mask | (self._adjacency @ self._unknown_mask.astype(float) > 0)
 
-    def _penalty(self, size, dofs):
-        diagonal = np.zeros(size)
-        diagonal[dofs] = self.soft_weight**2
-        return sp.diags(diagonal)
-
     def _system(self, dofs_per_vertex, rows_operator=None, quadratic=None, keep_matrix=False):
         """Reduce, factor and count an energy over vertex blocks of `dofs_per_vertex`.
 
@@ -495,7 +490,6 @@ class LaplacianDeformer:
         transformed coordinates δ + D (V' − V), so it keeps their response
         (rows × 12 per group) instead of the solution's.
         """
-        self._turn_responses = None
         if self.affine_groups is None or self.method == "arap" or not len(self.handles):
             return
         columns = 4 * self.affine_group_count
@@ -681,9 +675,8 @@ class LaplacianDeformer:
             while True:
                 candidate = displacement + length * direction
                 candidate_rotations, candidate_energy = local_step(candidate, rotations)
-                if candidate_energy <= energy + _ARMIJO * length * slope:
-                    break
-                if length <= _SHORTEST_STEP:
+                sufficient = candidate_energy <= energy + _ARMIJO * length * slope
+                if sufficient or length <= _SHORTEST_STEP:
                     break
                 length *= 0.5
             if candidate_energy > energy:
