@@ -93,15 +93,17 @@ class Project:
         return laplacian.tocsr()[free][:, free]
 
     def _live(self, method):
-        """The Blender object bound for `method`, registering the add-on for the first one."""
+        """The Blender object bound for `method`, registering the add-on for the first one.
+
+        It joins the current scene, which ``run.measure_case`` shares with Blender's
+        modifier system (whose constructor resets it), so the two are sampled in turn.
+        """
         if method not in self.live:
             import laplace_addon
 
-            from . import scene
             from .live import LiveUpdate
 
             if not self.live:
-                scene.empty_scene()
                 laplace_addon.register()
                 self.registered = laplace_addon
             self.live[method] = LiveUpdate(self.case, method)

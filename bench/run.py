@@ -11,10 +11,11 @@ import sys
 import numpy as np
 
 from . import convergence, meshes, report
-from .timing import memory_in_fresh_process, samples
+from .timing import memory_in_fresh_process, sample, samples
 from .worker import system_class
 
-SYSTEMS = ("project", "blender", "libigl")
+# Blender first: its constructor resets the scene that the others then share.
+SYSTEMS = ("blender", "project", "libigl")
 FULL_SIZES = (10_000, 50_000, 100_000)
 QUICK_SIZES = (2_000, 5_000)
 WARM_UP_SIZE = 300
@@ -57,17 +58,33 @@ def warm_up():
 
 
 def measure_case(case, options):
-    """Medians (and memory) of every phase of every system on `case`."""
-    phases, facts = {}, {}
-    for name in SYSTEMS:
-        system = system_class(name)(case)
+    """Medians (and memory) of every phase of every system on `case`.
+
+    The systems coexist and their samples are interleaved: every round takes one
+    sample of each phase of each system in turn, so a slow spell of this shared
+    machine falls on the phases a ratio compares alike instead of on whichever
+    system happened to be measured then. Blender's system is built first: it
+    starts the empty scene the project's objects are then added to.
+    """
+    systems = [system_class(name)(case) for name in SYSTEMS]
+    plan = []
+    for system in systems:
         for phase in system.phases:
-            key = f"{name}.{phase}"
+            key = f"{system.name}.{phase}"
             repeats = options.bind_repeats if key in report.EXPENSIVE_PHASES else options.repeats
-            seconds = samples(system, phase, repeats)
-            phases[key] = {"median_s": statistics.median(seconds), "samples_s": seconds}
-            log(f"  {key}: {phases[key]['median_s']:.4f} s")
-        facts[name] = system.facts()
+            system.setup(phase)
+            plan.append((system, phase, key, repeats))
+    seconds = {key: [] for _, _, key, _ in plan}
+    for round_index in range(max(repeats for *_, repeats in plan)):
+        for system, phase, key, repeats in plan:
+            if round_index < repeats:
+                seconds[key].append(sample(system, phase))
+    phases = {}
+    for _, _, key, _ in plan:
+        phases[key] = {"median_s": statistics.median(seconds[key]), "samples_s": seconds[key]}
+        log(f"  {key}: {phases[key]['median_s']:.4f} s")
+    facts = {system.name: system.facts() for system in systems}
+    for system in systems:
         system.close()
     if options.memory:
         for key in [key for key in phases if key not in report.NO_MEMORY_PHASES]:

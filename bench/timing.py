@@ -26,17 +26,19 @@ HWM_METHOD = "VmHWM of a fresh process, reset by /proc/self/clear_refs before th
 MAXRSS_METHOD = "ru_maxrss of a fresh process (includes the phase's set-up)"
 
 
+def sample(system, phase):
+    """Wall-clock seconds of one ``system.run(phase)``, after its untimed ``prepare``."""
+    system.prepare(phase)
+    gc.collect()
+    start = time.perf_counter()
+    system.run(phase)
+    return time.perf_counter() - start
+
+
 def samples(system, phase, repeats):
     """`repeats` wall-clock seconds of ``system.run(phase)``."""
     system.setup(phase)
-    seconds = []
-    for _ in range(repeats):
-        system.prepare(phase)
-        gc.collect()
-        start = time.perf_counter()
-        system.run(phase)
-        seconds.append(time.perf_counter() - start)
-    return seconds
+    return [sample(system, phase) for _ in range(repeats)]
 
 
 def _status_kib(field):

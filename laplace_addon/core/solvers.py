@@ -6,8 +6,10 @@ A is a symmetric positive definite (n, n) sparse matrix, given by its lower
 triangle only (half the memory while the factor is being built), and B an
 (n, k) block of right-hand sides, solved together (k = 3 for x, y, z).
 
-- ``cholmod``: CHOLMOD's supernodal Cholesky through ``cholespy`` [Nicolet et al.
-  2021], given only the lower triangle.
+- ``cholmod``: CHOLMOD's Cholesky through ``cholespy`` [Nicolet et al.
+  2021], given only the lower triangle. cholespy builds CHOLMOD's simplicial
+  (left-looking, scalar) factorization with nested-dissection ordering; its
+  solves are fast, its factorizations are bounded by scalar arithmetic.
 - ``superlu``: scipy's SuperLU, set up for SPD matrices (minimum-degree ordering
   on Aᵀ + A, no pivoting, symmetric mode), several times faster than its
   general-matrix defaults on Laplacian systems.
