@@ -19,7 +19,7 @@ ADDON_PACKAGE = _SUBPACKAGE.rpartition(".")[0] or _SUBPACKAGE
 
 _BACKEND_ITEMS = {
     "auto": ("Automatic", "CHOLMOD when available, SuperLU otherwise"),
-    "cholmod": ("CHOLMOD", "Supernodal sparse Cholesky (cholespy), the fastest"),
+    "cholmod": ("CHOLMOD", "Sparse Cholesky (cholespy): the fastest solves"),
     "superlu": ("SuperLU", "SciPy's sparse LU, always available"),
 }
 _EMPTY_DISPLAY_ITEMS = [
