@@ -122,7 +122,8 @@ def _newton_update(r, a):
     means a critical point that is no maximum (for example the identity for a
     matrix that is a half turn), not convergence — and tr(Rᵀ A) before the step.
     Everything is written out on the nine components, so numpy makes no 3×3
-    temporaries and every operation streams over contiguous rows; the three
+    temporaries and every operation streams over contiguous rows (the two
+    matrix products are einsums over the (3, 3, p) views of them); the three
     stages are functions of their own so that each one's temporaries are freed
     (and their memory, still in cache, reused) before the next.
     """
@@ -133,10 +134,11 @@ def _newton_update(r, a):
 
 def _cayley_parameter(r, a):
     """u = ω / 2 of the Newton step (three (p,) rows), H positive definite, tr B."""
-    # B = Rᵀ A, B_ik = Σ_j R_ji A_jk, component 3i + k.
-    b00, b01, b02, b10, b11, b12, b20, b21, b22 = (
-        r[i] * a[k] + r[3 + i] * a[3 + k] + r[6 + i] * a[6 + k] for i in range(3) for k in range(3)
-    )
+    # B = Rᵀ A, B_ik = Σ_j R_ji A_jk, component 3i + k (one einsum loop: a third
+    # of the time of the 45 whole-row operations it replaces).
+    b00, b01, b02, b10, b11, b12, b20, b21, b22 = np.einsum(
+        "jin,jkn->ikn", r.reshape(3, 3, -1), a.reshape(3, 3, -1)
+    ).reshape(9, -1)
     g0, g1, g2 = b21 - b12, b02 - b20, b10 - b01
     h00, h11, h22 = b11 + b22, b00 + b22, b00 + b11
     h01, h02, h12 = -0.5 * (b01 + b10), -0.5 * (b02 + b20), -0.5 * (b12 + b21)
@@ -160,28 +162,23 @@ def _cayley_parameter(r, a):
 
 
 def _cayley(u0, u1, u2):
-    """E = cay(u) = I + f ([u]× + [u]×²), f = 2 / (1 + |u|²), as nine rows; and |u|²."""
+    """E = cay(u) = I + f ([u]× + [u]×²), f = 2 / (1 + |u|²), as (9, p) rows; and |u|²."""
     # [u]×² = u uᵀ − |u|² I
     squared = u0 * u0 + u1 * u1 + u2 * u2
     f = 2.0 / (1.0 + squared)
     diagonal = 1.0 - f * squared
     p0, p1, p2 = f * u0, f * u1, f * u2
     q01, q02, q12 = p0 * u1, p0 * u2, p1 * u2
-    e = (
-        diagonal + p0 * u0, q01 - p2, q02 + p1,
-        q01 + p2, diagonal + p1 * u1, q12 - p0,
-        q02 - p1, q12 + p0, diagonal + p2 * u2,
-    )  # fmt: skip
+    e = np.empty((9, len(u0)))
+    e[0], e[1], e[2] = diagonal + p0 * u0, q01 - p2, q02 + p1
+    e[3], e[4], e[5] = q01 + p2, diagonal + p1 * u1, q12 - p0
+    e[6], e[7], e[8] = q02 - p1, q12 + p0, diagonal + p2 * u2
     return e, squared
 
 
 def _times(r, e):
-    """R E for component-major r (9, p) and E given as nine (p,) rows."""
-    updated = np.empty_like(r)
-    for i in range(3):
-        for k in range(3):
-            updated[3 * i + k] = r[3 * i] * e[k] + r[3 * i + 1] * e[3 + k] + r[3 * i + 2] * e[6 + k]
-    return updated
+    """R E for component-major r and e, both (9, p)."""
+    return np.einsum("ijn,jkn->ikn", r.reshape(3, 3, -1), e.reshape(3, 3, -1)).reshape(9, -1)
 
 
 def _refine_block(a, r, max_steps, step_tolerance):
