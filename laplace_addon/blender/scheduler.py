@@ -5,8 +5,9 @@ neither redraws nor handles the next transform step of a drag. As long as a
 solve fits in a frame that is what we want: the mesh follows in the same
 frame. When it does not, solving every update would make the drag lag behind
 the mouse. So in interactive Blender, an object whose last live solve took
-longer than ``FRAME_BUDGET_SECONDS`` is only marked pending by the handler,
-and a one-shot ``bpy.app.timers`` callback (``solve_pending``) solves every
+longer than ``FRAME_BUDGET_SECONDS`` (and, once slow, until one takes under
+half of it) is only marked pending by the handler, and a one-shot
+``bpy.app.timers`` callback (``solve_pending``) solves every
 pending object once, from its Empties' matrices at that moment: however many
 updates arrived since, one solve at the latest pose.
 
@@ -20,7 +21,7 @@ persistent and ``reset`` unregisters it itself: the ``bpy`` 4.2 module crashes
 at exit after Blender has dropped a non-persistent Python timer on file load.
 """
 
-import time
+from time import perf_counter
 
 import bpy
 
@@ -34,9 +35,14 @@ from .guard import handlers_paused
 # redraw and transform step, so it is deferred to the timer, at the cost of the
 # mesh trailing its Empty by one pass of Blender's main loop.
 FRAME_BUDGET_SECONDS = 1.0 / 60.0
+# A slow object counts as fast again only once a solve takes under this fraction
+# of the budget: solve times close to the budget (a machine's load varies from
+# one to the next) would otherwise switch a drag between the paths every update.
+RECOVERY_FRACTION = 0.5
 
 _pending = set()  # names of the objects the timer is to solve
 _last_solve_seconds = {}  # name → wall time of its last live solve, matrices to mesh written
+_slow = set()  # names of the objects judged slow after their last live solve
 
 
 def interactive():
@@ -52,9 +58,12 @@ def is_live(obj):
 def is_slow(obj):
     """True if `obj`'s last live solve in this session took longer than a frame.
 
-    Unmeasured objects count as fast: their first solve runs at once and measures them.
+    An object already slow stays so until a solve takes under ``RECOVERY_FRACTION``
+    of a frame. Unmeasured objects count as fast: their first solve runs at once
+    and measures them.
     """
-    return _last_solve_seconds.get(obj.name, 0.0) > FRAME_BUDGET_SECONDS
+    limit = FRAME_BUDGET_SECONDS * (RECOVERY_FRACTION if obj.name in _slow else 1.0)
+    return _last_solve_seconds.get(obj.name, 0.0) > limit
 
 
 def report_failure(obj, error):
@@ -123,9 +132,13 @@ def pending_names():
 
 def _solve_timed(obj, depsgraph, warm_start):
     """``binding.solve_live``, measuring the wall time of a solve that happened."""
-    start = time.perf_counter()
+    start = perf_counter()
     if binding.solve_live(obj, depsgraph, warm_start=warm_start):
-        _last_solve_seconds[obj.name] = time.perf_counter() - start
+        _last_solve_seconds[obj.name] = perf_counter() - start
+        if is_slow(obj):
+            _slow.add(obj.name)
+        else:
+            _slow.discard(obj.name)
     _pending.discard(obj.name)  # solved now, or nothing to solve: the timer need not
 
 
@@ -139,3 +152,4 @@ def reset():
         bpy.app.timers.unregister(solve_pending)
     _pending.clear()
     _last_solve_seconds.clear()
+    _slow.clear()

@@ -118,6 +118,44 @@ def test_fast_updates_stay_synchronous(bound_strip, interactive, monkeypatch):
     assert not timer_waits() and scheduler.pending_names() == set()
 
 
+def test_a_slow_object_stays_deferred_until_a_solve_takes_under_half_a_frame(
+    bound_strip, interactive, monkeypatch
+):
+    obj, empty = bound_strip
+    frame = scheduler.FRAME_BUDGET_SECONDS
+    # Each live solve lasts the next of these on the scheduler's clock.
+    durations = iter([1.5 * frame, 0.75 * frame, 0.25 * frame])
+    clock = [0.0]
+    solve_live = scheduler.binding.solve_live
+
+    def timed_solve_live(*args, **kwargs):
+        solved = solve_live(*args, **kwargs)
+        if solved:
+            clock[0] += next(durations)
+        return solved
+
+    monkeypatch.setattr(scheduler.binding, "solve_live", timed_solve_live)
+    monkeypatch.setattr(scheduler, "perf_counter", lambda: clock[0])
+    height = empty.location.z
+    calls = deform_calls(obj)
+
+    def move_and_count_solves():
+        nonlocal height, calls
+        height += 0.2
+        move_to(empty, height)
+        solved, calls = deform_calls(obj) - calls, deform_calls(obj)
+        return solved
+
+    assert move_and_count_solves() == 1  # unmeasured: solved at once, 1.5 frames
+    assert move_and_count_solves() == 0 and scheduler.pending_names() == {obj.name}
+    scheduler.solve_pending()  # 0.75 of a frame: fast enough, but not by the margin
+    calls = deform_calls(obj)
+    assert move_and_count_solves() == 0 and scheduler.pending_names() == {obj.name}
+    scheduler.solve_pending()  # a quarter of a frame: fast again
+    calls = deform_calls(obj)
+    assert move_and_count_solves() == 1 and scheduler.pending_names() == set()
+
+
 def test_background_mode_stays_synchronous_however_slow(bound_strip, monkeypatch):
     obj, empty = bound_strip
     every_solve_is_slow(monkeypatch)
