@@ -5,7 +5,14 @@ deformer = LaplacianDeformer(V, F, anchors, handles, method="arap")
 V_new = deformer.deform(targets)
 """
 
-from .deformer import CONSTRAINTS, METHODS, WEIGHTS, DeformerStats, LaplacianDeformer
+from .deformer import (
+    CONSTRAINTS,
+    LSE_SOLVERS,
+    METHODS,
+    WEIGHTS,
+    DeformerStats,
+    LaplacianDeformer,
+)
 from .laplacian import (
     cotangent_edge_weights,
     cotangent_laplacian,
@@ -19,6 +26,7 @@ from .solvers import BACKENDS, cholmod_available, factorize, resolve_backend
 __all__ = [
     "BACKENDS",
     "CONSTRAINTS",
+    "LSE_SOLVERS",
     "METHODS",
     "WEIGHTS",
     "DeformerStats",

@@ -10,9 +10,14 @@ weighted least squares, a penalty w² ‖v'_c − u_c‖² per constrained verte
   orientation.
 - ``lse`` — Laplacian Surface Editing [Sorkine et al. 2004, §4]: δ_i transformed
   by an implicit linearized similarity T_i(V') (similarity.py); one 3n × 3n
-  factorization. Then the paper's scale correction: the linearized T_i admit a
-  scale, which shrinks protrusions under large rotations, so each transformed
-  δ_i is given back its rest length and V' re-solved with the naive system.
+  system, factored (``lse_solver="direct"``) or solved by block conjugate
+  gradients preconditioned by the naive factor for each of x, y and z
+  (``"iterative"``, conjugate_gradients.py), which binds large meshes in half
+  the memory or less, at the cost of a slower ``deform(targets)``. Then the
+  paper's scale correction:
+  the linearized T_i admit a scale, which shrinks protrusions under large
+  rotations, so each transformed δ_i is given back its rest length and V'
+  re-solved with the naive system.
 - ``arap`` — As-Rigid-As-Possible [Sorkine and Alexa 2007] (arap.py): local
   rotations / global Poisson solve on the factored cotangent Laplacian,
   accelerated by L-BFGS with that factor as its initial inverse Hessian (so
@@ -38,6 +43,7 @@ from scipy.sparse.csgraph import connected_components
 
 from . import affine, validation
 from .arap import ArapTerms, rest_stable_weights
+from .conjugate_gradients import block_pcg
 from .laplacian import (
     cotangent_edge_weights,
     laplacian_from_edges,
@@ -58,6 +64,26 @@ METHODS = ("naive", "lse", "arap")
 WEIGHTS = ("cotangent", "uniform")
 CONSTRAINTS = ("hard", "soft")
 INITIAL_GUESSES = ("harmonic", "rest")
+LSE_SOLVERS = ("auto", "direct", "iterative")
+# "auto" solves LSE iteratively from this many unknown vertices. Measured (one
+# process per variant, 2 shared cores; bind with one group's 12 affine
+# responses), iterative against direct: bind time 0.4× and peak memory 0.5× on
+# the 20k-vertex tube, 0.35× and 0.47× at 50k, 0.9× and 0.47× on the 134k-vertex
+# scan (1.4 GB against 2.9 GB: the direct factor grows faster than the mesh).
+# The price is ``deform(targets)`` without precomputed responses: 10–17× a
+# back-substitution on the tubes, ~120× on the scan (an irregular mesh, ~500
+# iterations). Below 20k the direct bind takes a few seconds and memory is no
+# concern, so the faster solves win.
+LSE_ITERATIVE_FROM = 20_000
+# The iterative LSE solve's relative residual per right-hand side: measured, it
+# brings the result to within 2e-10 of the bounding-box diagonal of the direct
+# solve up to 20k vertices; at 50k and on the 134k scan the two differ by
+# ~1.3e-8 for this or any tighter tolerance, the direct solve's own rounding in
+# this ill-conditioned system (1e-10 leaves 1.9e-8 at 50k).
+LSE_TOLERANCE = 1e-12
+# Measured solves took 30–80 iterations on the tubes, 135 (bind) and ~500 (one
+# right-hand side) on the scan; four times that is a failure to converge.
+LSE_MAX_ITERATIONS = 2000
 # Precomputed affine responses are dense (unknowns × 4 or 12 per group): kept
 # only while they fit in this, beyond it ``deform_affine`` solves as ``deform``.
 AFFINE_RESPONSE_BYTES = 256 * 2**20
@@ -69,7 +95,13 @@ _SHORTEST_STEP = 1.0 / 64
 
 @dataclasses.dataclass
 class DeformerStats:
-    """What a bind and the latest ``deform`` did. Times are in seconds."""
+    """What a bind and the latest ``deform`` did. Times are in seconds.
+
+    ``lse_solver`` is "direct" or "iterative" for ``lse`` (empty otherwise);
+    ``bind_cg_iterations`` and ``cg_iterations`` are the conjugate-gradient
+    iterations of the iterative solver's bind (its affine responses) and of the
+    latest ``deform`` (0 when it needed no solve).
+    """
 
     method: str
     weights: str
@@ -77,6 +109,7 @@ class DeformerStats:
     backend: str
     vertices: int
     triangles: int
+    lse_solver: str = ""
     unknowns: int = 0
     factorizations: int = 0
     bind_seconds: float = 0.0
@@ -94,6 +127,8 @@ class DeformerStats:
     dropped_triangles: int = 0
     clamped_weights: int = 0
     affine_responses: int = 0
+    bind_cg_iterations: int = 0
+    cg_iterations: int = 0
 
     def as_dict(self):
         return dataclasses.asdict(self)
@@ -135,8 +170,12 @@ class _ReducedSystem:
         """Solve once for each column of the (h·dofs, c) handle-displacement basis."""
         self.responses = self.factorization.solve((self.handle_coupling @ motion_basis).toarray())
 
-    def solve(self, handle_displacement, extra=None, motion=None):
-        """d_u for the handle displacement, or for its `motion` coordinates when precomputed."""
+    def solve(self, handle_displacement, extra=None, motion=None, initial=None):
+        """d_u for the handle displacement, or for its `motion` coordinates when precomputed.
+
+        `initial`, a guess at d_u, is what an iterative solve starts from; a
+        back-substitution has no use for it.
+        """
         if motion is not None and self.responses is not None:
             displacement = self.responses @ motion
             if extra is not None:
@@ -148,6 +187,96 @@ class _ReducedSystem:
         return self.factorization.solve(rhs)
 
 
+class _IterativeSystem:
+    """LSE's Q_uu = A_uᵀA_u (+ the soft penalty) solved by block PCG, never formed.
+
+    The interface of ``_ReducedSystem``, for the same equations. Q_uu d is
+    applied as A_uᵀ(A_u d): A_u, the unknowns' columns of LSE's rows, has a third
+    of Q_uu's entries (1-ring rows against Q's 2-ring ones) and measured as fast
+    a product. The preconditioner is the naive system on the same unknowns
+    (L̄ᵀL̄ and the same penalty) for each of x, y and z, M = (L̄ᵀL̄)⁻¹ ⊗ I₃: LSE is
+    that system corrected by the similarity terms. It is one back-substitution
+    of a factor LSE's scale correction needs anyway, and it keeps the count
+    nearly independent of the size on regular meshes (one right-hand side:
+    65, 69, 72 iterations at 5k, 20k, 50k vertices; the 12 affine responses
+    together: 31, 33, 33); an irregular scan needs more (509 and 135 at 134k).
+
+    Parameters
+    ----------
+    unknown_columns : (rows, u) sparse A_u
+    penalty : (u,) float64 soft-constraint diagonal w², or None (hard)
+    handle_coupling : (u, h) sparse, the map from handle displacements to the load
+    preconditioner : the naive system's factorization, solving (u/3, j) blocks
+    """
+
+    def __init__(self, unknown_columns, penalty, handle_coupling, preconditioner):
+        self.unknown_columns = unknown_columns.tocsr()
+        self.unknown_rows = unknown_columns.T.tocsr()
+        self.penalty = None if penalty is None else penalty[:, None]
+        self.handle_coupling = handle_coupling
+        self.preconditioner = preconditioner
+        self.responses = None
+        self.iterations = 0
+
+    def apply(self, displacement):
+        """Q_uu d for a (u, j) block."""
+        product = self.unknown_rows @ (self.unknown_columns @ displacement)
+        if self.penalty is not None:
+            product += self.penalty * displacement
+        return product
+
+    def precondition(self, residual):
+        """((L̄ᵀL̄)⁻¹ ⊗ I₃) r for a (u, j) block.
+
+        Dof 3i + c is axis c of vertex i, so the block read as (u/3, 3j) holds
+        one naive right-hand side per (axis, column): one back-substitution.
+        """
+        size, columns = residual.shape
+        vertex_major = np.ascontiguousarray(residual).reshape(size // 3, 3 * columns)
+        return self.preconditioner.solve(vertex_major).reshape(size, columns)
+
+    def _solve(self, rhs, initial=None):
+        try:
+            solution, self.iterations = block_pcg(
+                self.apply,
+                self.precondition,
+                rhs,
+                initial,
+                tolerance=LSE_TOLERANCE,
+                max_iterations=LSE_MAX_ITERATIONS,
+            )
+        except ValueError as error:
+            raise ValueError(
+                f"lse's iterative solver failed: {error}; lse_solver='direct' factors "
+                "the system instead"
+            ) from error
+        return solution
+
+    def precompute_responses(self, motion_basis):
+        """Solve once for each column of the (h·dofs, c) handle-displacement basis, as one block."""
+        self.responses = self._solve((self.handle_coupling @ motion_basis).toarray())
+
+    def solve(self, handle_displacement, extra=None, motion=None, initial=None):
+        """As ``_ReducedSystem.solve``, starting from the guess `initial` at d_u if given."""
+        self.iterations = 0
+        if motion is not None and self.responses is not None:
+            displacement = self.responses @ motion
+            if extra is not None:
+                displacement += self._solve(extra)
+            return displacement
+        rhs = self.handle_coupling @ handle_displacement
+        if extra is not None:
+            rhs = rhs + extra
+        return self._solve(rhs, initial)
+
+
+def _reduced_columns(unknown, handles, rows_operator):
+    """A_u, the unknown columns of A, and −Q_uh = −A_uᵀA_h of ‖A d‖²."""
+    columns = rows_operator.tocsc()
+    unknown_columns = columns[:, unknown]
+    return unknown_columns, -(unknown_columns.T @ columns[:, handles]).tocsr()
+
+
 def _reduced_blocks(unknown, handles, rows_operator=None, quadratic=None):
     """Q_uu and −Q_uh of ‖A d‖² (Q = AᵀA, formed on those columns only) or of dᵀQd.
 
@@ -155,10 +284,8 @@ def _reduced_blocks(unknown, handles, rows_operator=None, quadratic=None):
     before the factorization needs the memory.
     """
     if rows_operator is not None:
-        columns = rows_operator.tocsc()
-        unknown_columns = columns[:, unknown]
-        block = (unknown_columns.T @ unknown_columns).tocsr()
-        return block, -(unknown_columns.T @ columns[:, handles]).tocsr()
+        unknown_columns, coupling = _reduced_columns(unknown, handles, rows_operator)
+        return (unknown_columns.T @ unknown_columns).tocsr(), coupling
     unknown_rows = quadratic.tocsr()[unknown]
     return unknown_rows[:, unknown], -unknown_rows[:, handles]
 
@@ -243,6 +370,16 @@ class LaplacianDeformer:
     affine_groups : optional (len(handles),) int ≥ 0, the group of each handle
         vertex when the handles move as groups of affine maps (``deform_affine``);
         ``naive`` and ``lse`` then precompute their responses to those maps
+    lse_solver : ``lse`` only, how its 3n × 3n system is solved: "direct" (a
+        Cholesky factor of it with `backend`: each solve a back-substitution,
+        but the factor of this bi-Laplacian-like system takes minutes and
+        gigabytes on 100k-vertex meshes), "iterative" (block conjugate
+        gradients preconditioned by the naive factor, to a relative residual
+        of 1e-12: a bind in half the memory or less, faster up to ~100k
+        vertices; the affine responses are solved together at bind, so
+        ``deform_affine`` costs the same, but each ``deform(targets)`` is an
+        iterative solve, warm-started from the previous one, 10–100× a
+        back-substitution) or "auto" (iterative from 20,000 unknown vertices)
 
     Raises
     ------
@@ -268,6 +405,7 @@ class LaplacianDeformer:
         initial_guess="harmonic",
         lbfgs_memory=5,
         affine_groups=None,
+        lse_solver="auto",
     ):
         start = time.perf_counter()
         self.rest = validation.as_vertices(vertices)
@@ -308,6 +446,7 @@ class LaplacianDeformer:
             raise ValueError(f"lbfgs_memory must be a whole number ≥ 0, got {lbfgs_memory}")
         self.lbfgs_memory = int(lbfgs_memory)
         self.backend = resolve_backend(backend)
+        self.lse_solver = validation.choice(lse_solver, "lse_solver", LSE_SOLVERS)
 
         self.stats = DeformerStats(
             method=self.method,
@@ -333,6 +472,8 @@ class LaplacianDeformer:
 
         self._assign_roles(roi)
         self._set_affine_groups(affine_groups)
+        if self.method == "lse":
+            self.stats.lse_solver = self._resolved_lse_solver()
         self._previous = None
         self._turn_responses = None
         if len(self.unknown):
@@ -373,6 +514,12 @@ class LaplacianDeformer:
         self.stats.unknowns = len(self.unknown)
         if self.method == "lse" and len(self.unknown):
             self._check_lse_pinning(labels, component_count, pinned)
+
+    def _resolved_lse_solver(self):
+        """The solver ``lse_solver`` means for this many unknowns; see LSE_ITERATIVE_FROM."""
+        if self.lse_solver != "auto":
+            return self.lse_solver
+        return "iterative" if len(self.unknown) >= LSE_ITERATIVE_FROM else "direct"
 
     def _check_lse_pinning(self, labels, component_count, pinned):
         """LSE leaves a similarity free unless 3 non-collinear constraints hold each part."""
@@ -418,6 +565,28 @@ class LaplacianDeformer:
         """Vertices that are unknown or adjacent to one: the rows/cells that can change."""
         return self._unknown_mask | (self._adjacency @ self._unknown_mask.astype(float) > 0)
 
+    def _soft_terms(self, dofs_per_vertex):
+        """The soft constraints' penalty diagonal on the unknowns and their handle coupling.
+
+        Soft handles are unknowns: a penalty w² ‖d_c − (u_c − v_c)‖², not a
+        coupling through the energy, ties them to their targets.
+        """
+        dofs = _interleaved if dofs_per_vertex == 3 else np.asarray
+        unknown, handles = dofs(self.unknown), dofs(self.handles)
+        position = np.full(dofs_per_vertex * len(self.rest), -1, dtype=np.int64)
+        position[unknown] = np.arange(len(unknown))
+        penalized = position[dofs(np.concatenate([self._soft_anchors, self.handles]))]
+        diagonal = np.zeros(len(unknown))
+        diagonal[penalized] = self.soft_weight**2
+        coupling = sp.csr_matrix(
+            (
+                np.full(len(handles), self.soft_weight**2),
+                (position[handles], np.arange(len(handles))),
+            ),
+            shape=(len(unknown), len(handles)),
+        )
+        return diagonal, coupling
+
     def _system(self, dofs_per_vertex, rows_operator=None, quadratic=None, keep_matrix=False):
         """Reduce, factor and count an energy over vertex blocks of `dofs_per_vertex`.
 
@@ -426,23 +595,10 @@ class LaplacianDeformer:
         """
         dofs = _interleaved if dofs_per_vertex == 3 else np.asarray
         unknown, handles = dofs(self.unknown), dofs(self.handles)
-        soft = self.constraints == "soft"
         block, coupling = _reduced_blocks(unknown, handles, rows_operator, quadratic)
-        if soft:
-            # Soft handles are unknowns: a penalty, not a coupling, ties them to targets.
-            position = np.full(dofs_per_vertex * len(self.rest), -1, dtype=np.int64)
-            position[unknown] = np.arange(len(unknown))
-            penalized = position[dofs(np.concatenate([self._soft_anchors, self.handles]))]
-            diagonal = np.zeros(len(unknown))
-            diagonal[penalized] = self.soft_weight**2
-            block = block + sp.diags(diagonal)
-            coupling = sp.csr_matrix(
-                (
-                    np.full(len(handles), self.soft_weight**2),
-                    (position[handles], np.arange(len(handles))),
-                ),
-                shape=(len(unknown), len(handles)),
-            )
+        if self.constraints == "soft":
+            penalty, coupling = self._soft_terms(dofs_per_vertex)
+            block = block + sp.diags(penalty)
         # Only the lower triangle goes on: unless kept, the full block is freed
         # before factoring.
         lower = sp.tril(block, format="csr")
@@ -470,7 +626,11 @@ class LaplacianDeformer:
                 self.rest, self._deltas, self.edges, self._rows
             )
             laplacian_rows = sp.kron(self._rows_operator, sp.identity(3), format="csr")
-            self._lse = self._system(3, rows_operator=laplacian_rows - self._similarity_rows)
+            rows_operator = laplacian_rows - self._similarity_rows
+            if self.stats.lse_solver == "iterative":
+                self._lse = self._iterative_lse_system(rows_operator)
+            else:
+                self._lse = self._system(3, rows_operator=rows_operator)
         elif self.method == "arap":
             weights = self.edge_weights
             if self.weights == "cotangent":
@@ -482,6 +642,18 @@ class LaplacianDeformer:
             self._arap = self._system(1, quadratic=laplacian, keep_matrix=True)
             self._arap_rest = self.rest[self.unknown]
             self._handle_groups = _connected_groups(self.handles, self.edges, len(self.rest))
+
+    def _iterative_lse_system(self, rows_operator):
+        """LSE's system for block PCG, preconditioned by the naive factor (built if needed)."""
+        naive = self._naive
+        if naive is None:  # no scale correction: factored for the preconditioner alone
+            naive = self._system(1, rows_operator=self._rows_operator)
+        unknown, handles = _interleaved(self.unknown), _interleaved(self.handles)
+        unknown_columns, coupling = _reduced_columns(unknown, handles, rows_operator)
+        penalty = None
+        if self.constraints == "soft":
+            penalty, coupling = self._soft_terms(3)
+        return _IterativeSystem(unknown_columns, penalty, coupling, naive.factorization)
 
     def _bind_affine_responses(self):
         """Responses of the linear systems to every entry of the groups' maps.
@@ -506,6 +678,8 @@ class LaplacianDeformer:
         if self.method == "lse":
             basis = affine.motion_basis(rest, groups, count, 3)
             self._lse.precompute_responses(basis)
+            if self.stats.lse_solver == "iterative":
+                self.stats.bind_cg_iterations = self._lse.iterations
             if self._naive is not None:
                 similarity = self._similarity_rows.tocsc()
                 turn = similarity[:, _interleaved(self.unknown)] @ self._lse.responses
@@ -545,8 +719,9 @@ class LaplacianDeformer:
         Parameters
         ----------
         handle_targets : (len(handles), 3) float64, in the order of ``handles``
-        warm_start : ``arap`` only; False starts from the rest shape instead of the
-            previous result, for reproducible one-shot deformations
+        warm_start : ``arap`` and the iterative ``lse``; False starts from the rest
+            shape instead of the previous result, for reproducible one-shot
+            deformations (``lse`` differs only within its solver's tolerance)
 
         Returns
         -------
@@ -560,6 +735,7 @@ class LaplacianDeformer:
         positions = self.rest.copy()
         positions[self.handles] = targets
         self.stats.iterations = 0
+        self.stats.cg_iterations = 0
         self.stats.energy_history = []
         moved = targets - self.rest[self.handles]
         if not moved.any():
@@ -575,7 +751,7 @@ class LaplacianDeformer:
                 motion = None if transforms is None else affine.motion_coordinates(transforms, 1)
                 displacement = self._naive.solve(moved, motion=motion)
             else:
-                displacement = self._solve_lse(moved, transforms)
+                displacement = self._solve_lse(moved, transforms, warm_start)
             positions[self.unknown] = self.rest[self.unknown] + displacement
         self.stats.deform_calls += 1
         self.stats.solve_seconds = time.perf_counter() - start
@@ -588,11 +764,11 @@ class LaplacianDeformer:
         errors.append(np.linalg.norm(positions[self.anchors] - self.rest[self.anchors], axis=1))
         return float(max((e.max() for e in errors if len(e)), default=0.0))
 
-    def _solve_lse(self, moved, transforms):
+    def _solve_lse(self, moved, transforms, warm_start):
         motion = None if transforms is None else affine.motion_coordinates(transforms, 3)
         if self._naive is None:
             lse_motion = None if motion is None else motion[:, None]
-            return self._lse.solve(moved.reshape(-1, 1), motion=lse_motion).reshape(-1, 3)
+            return self._solve_similarities(moved, lse_motion, warm_start).reshape(-1, 3)
         # T_i(V') δ_i = (D V')_i and D V = δ, so the transformed coordinates of the
         # solution are δ + D (V' − V): one product with the operator LSE already built,
         # or with its precomputed response to the handles' maps.
@@ -601,7 +777,7 @@ class LaplacianDeformer:
             turn = self._turn_responses @ motion
         else:
             change = np.zeros_like(self.rest)
-            change[self.unknown] = self._lse.solve(moved.reshape(-1, 1)).reshape(-1, 3)
+            change[self.unknown] = self._solve_similarities(moved, None, warm_start).reshape(-1, 3)
             if self.constraints == "hard":  # soft handles are among the unknowns
                 change[self.handles] = moved
             turn = self._similarity_rows @ change.ravel()
@@ -617,6 +793,21 @@ class LaplacianDeformer:
         load = (self._rows_operator.T @ (turned * scale[:, None] - rest_deltas))[self.unknown]
         naive_motion = None if transforms is None else affine.motion_coordinates(transforms, 1)
         return self._naive.solve(moved, load, motion=naive_motion)
+
+    def _solve_similarities(self, moved, motion, warm_start):
+        """LSE's (3u, 1) displacement; an iterative solve starts from the previous one.
+
+        The previous solution is a guess, not part of the answer: the solve still
+        runs to the same relative residual, so a warm start saves iterations
+        (a third on a small drag) and changes the result only within it.
+        """
+        initial = self._previous if warm_start else None
+        displacement = self._lse.solve(moved.reshape(-1, 1), motion=motion, initial=initial)
+        if self.stats.lse_solver == "iterative":
+            self.stats.cg_iterations = self._lse.iterations
+            if self._lse.iterations:
+                self._previous = displacement
+        return displacement
 
     def _solve_arap(self, positions, targets, moved, warm_start):
         """Iterate from the warm start or the first guess; the result is left in `positions`."""

@@ -1,0 +1,166 @@
+"""LSE solved by block PCG (``lse_solver="iterative"``) against the direct factor."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from laplace_addon.core import LaplacianDeformer, deformer
+from tests.core.test_affine import random_transforms
+from tests.meshes import diagonal, read_botsch_case, rotation, tube
+
+CONSTRAINTS = ["hard", "soft"]
+# What the solver's relative residual of 1e-12 gives on meshes this small.
+AGREEMENT = 1e-8
+
+
+@pytest.fixture(scope="module")
+def grouped_tube():
+    """A 1200-vertex tube fixed at the bottom ring, moved by the top ring and a middle one."""
+    vertices, faces, index = tube(rings=60, segments=20, height=10.0)
+    handles = np.concatenate([index[-1], index[30]])
+    groups = np.repeat([0, 1], 20)
+    turn = np.eye(4)
+    turn[:3, :3] = rotation([0, 1, 0], 40.0)
+    turn[:3, 3] = [2.0, 0.0, -1.0]
+    return SimpleNamespace(
+        vertices=vertices,
+        faces=faces,
+        anchors=index[0],
+        handles=handles,
+        groups=groups,
+        transforms=np.stack([turn, random_transforms(1, seed=4)[0]]),
+    )
+
+
+def bind(case, lse_solver, **options):
+    return LaplacianDeformer(
+        case.vertices,
+        case.faces,
+        case.anchors,
+        case.handles,
+        method="lse",
+        affine_groups=case.groups,
+        lse_solver=lse_solver,
+        **options,
+    )
+
+
+def targets_of(case):
+    rest = case.vertices[case.handles]
+    transforms = case.transforms[case.groups]
+    return np.einsum("hij,hj->hi", transforms[:, :3, :3], rest) + transforms[:, :3, 3]
+
+
+@pytest.mark.parametrize("scale_correction", [True, False])
+@pytest.mark.parametrize("constraints", CONSTRAINTS)
+def test_iterative_agrees_with_direct(grouped_tube, constraints, scale_correction):
+    case = grouped_tube
+    options = {"constraints": constraints, "scale_correction": scale_correction}
+    direct, iterative = bind(case, "direct", **options), bind(case, "iterative", **options)
+    assert (direct.stats.lse_solver, iterative.stats.lse_solver) == ("direct", "iterative")
+    assert iterative.stats.bind_cg_iterations > 0
+    size = diagonal(case.vertices)
+    by_targets = direct.deform(targets_of(case))
+    assert np.abs(iterative.deform(targets_of(case)) - by_targets).max() <= AGREEMENT * size
+    assert iterative.stats.cg_iterations > 0
+    by_maps = direct.deform_affine(case.transforms)
+    assert np.abs(iterative.deform_affine(case.transforms) - by_maps).max() <= AGREEMENT * size
+    assert iterative.stats.cg_iterations == 0, "the affine responses need no solve"
+    assert np.abs(by_targets - case.vertices).max() > 0.1 * size, "the motion is no small one"
+
+
+def test_iterative_lse_factors_only_the_naive_system(grouped_tube):
+    # The naive factor is the preconditioner and, with it, the scale correction's solver.
+    assert bind(grouped_tube, "iterative").stats.factorizations == 1
+    assert bind(grouped_tube, "iterative", scale_correction=False).stats.factorizations == 1
+    assert bind(grouped_tube, "direct").stats.factorizations == 2
+
+
+def test_hard_constraints_hold_exactly_and_unmoved_handles_give_the_rest_shape(grouped_tube):
+    case = grouped_tube
+    solver = bind(case, "iterative")
+    targets = targets_of(case)
+    moved = solver.deform(targets)
+    assert np.array_equal(moved[case.handles], targets)
+    assert np.array_equal(moved[case.anchors], case.vertices[case.anchors])
+    assert solver.stats.max_residual == 0.0
+    # After a drag, back at rest: the rest shape to the last bit, not a CG iterate.
+    assert np.array_equal(solver.deform(case.vertices[case.handles]), case.vertices)
+    assert np.array_equal(solver.deform_affine(np.tile(np.eye(4), (2, 1, 1))), case.vertices)
+
+
+@pytest.mark.parametrize("constraints", CONSTRAINTS)
+def test_soft_constraints_keep_the_rest_shape_when_nothing_moves(grouped_tube, constraints):
+    case = grouped_tube
+    solver = bind(case, "iterative", constraints=constraints)
+    solver.deform(targets_of(case))
+    assert np.array_equal(solver.deform(case.vertices[case.handles]), case.vertices)
+
+
+def test_a_warm_start_saves_iterations_and_changes_the_result_only_within_tolerance(grouped_tube):
+    case = grouped_tube
+    solver = bind(case, "iterative")
+    solver.deform(targets_of(case))
+    nudged = targets_of(case) + np.array([0.0, 0.01, 0.0])
+    warm = solver.deform(nudged)
+    warm_iterations = solver.stats.cg_iterations
+    cold = solver.deform(nudged, warm_start=False)
+    assert 0 < warm_iterations < solver.stats.cg_iterations
+    assert np.abs(warm - cold).max() <= AGREEMENT * diagonal(case.vertices)
+
+
+@pytest.mark.parametrize("degrees", [10, 30])
+def test_rotating_the_bar_costs_lse_the_same_error_with_either_solver(degrees):
+    vertices, faces, labels, _ = read_botsch_case("bar")
+    constrained = np.flatnonzero(labels != 1)
+    center = vertices.mean(axis=0)
+    expected = (vertices - center) @ rotation([1, 0, 0], degrees).T + center
+    errors = {}
+    for solver in ("direct", "iterative"):
+        bound = LaplacianDeformer(vertices, faces, [], constrained, method="lse", lse_solver=solver)
+        errors[solver] = abs(bound.deform(expected[constrained]) - expected).max()
+    # The linearized similarities' error (~1e-3 of the size at 10°) is the same to rounding.
+    assert errors["direct"] > 1e-4 * diagonal(vertices)
+    assert abs(errors["iterative"] - errors["direct"]) <= AGREEMENT * diagonal(vertices)
+
+
+def test_auto_solves_iteratively_from_the_threshold_of_unknown_vertices(grouped_tube, monkeypatch):
+    case = grouped_tube
+    unknowns = len(case.vertices) - len(case.anchors) - len(case.handles)
+    assert bind(case, "auto").stats.lse_solver == "direct"  # far below the real threshold
+    monkeypatch.setattr(deformer, "LSE_ITERATIVE_FROM", unknowns)
+    assert bind(case, "auto").stats.lse_solver == "iterative"
+    monkeypatch.setattr(deformer, "LSE_ITERATIVE_FROM", unknowns + 1)
+    assert bind(case, "auto").stats.lse_solver == "direct"
+    # The region of interest, not the mesh, is what counts.
+    monkeypatch.setattr(deformer, "LSE_ITERATIVE_FROM", unknowns)
+    roi = np.arange(len(case.vertices) // 2)
+    assert bind(case, "auto", roi=roi).stats.lse_solver == "direct"
+
+
+def test_other_methods_report_no_lse_solver(grouped_tube):
+    case = grouped_tube
+    for method in ("naive", "arap"):
+        bound = LaplacianDeformer(
+            case.vertices, case.faces, case.anchors, case.handles, method=method
+        )
+        assert bound.stats.lse_solver == ""
+
+
+@pytest.mark.parametrize("value", ["cg", "Iterative", None, 1])
+def test_unknown_lse_solver_values_raise(grouped_tube, value):
+    with pytest.raises(ValueError, match="unknown lse_solver"):
+        bind(grouped_tube, value)
+
+
+def test_no_convergence_within_the_cap_raises(grouped_tube, monkeypatch):
+    case = grouped_tube
+    monkeypatch.setattr(deformer, "LSE_MAX_ITERATIONS", 3)
+    with pytest.raises(ValueError, match="did not converge in 3 iterations"):
+        bind(case, "iterative")  # the affine responses are solved at bind
+    solver = LaplacianDeformer(
+        case.vertices, case.faces, case.anchors, case.handles, method="lse", lse_solver="iterative"
+    )
+    with pytest.raises(ValueError, match="did not converge"):
+        solver.deform(targets_of(case))
