@@ -118,6 +118,7 @@ def _deform(plan, index, progress):
         "weights": stats.weights,
         "constraints": stats.constraints,
         "backend": stats.backend,
+        "lse_solver": stats.lse_solver or None,
         "handles": len(plan.handles),
         "handle_vertices": len(handle_vertices),
         "anchor_vertices": len(roles["anchors"]),
@@ -190,6 +191,7 @@ def _solve(deformer, targets, progress):
     return positions, {
         "solve_seconds": stats.solve_seconds,
         "iterations": stats.iterations,
+        "cg_iterations": stats.cg_iterations,
         "energy": stats.energy if deformer.method == "arap" else None,
     }
 
@@ -216,7 +218,12 @@ def _write_all(jobs, progress):
 
 
 def _summary(report):
-    iterations = f", {report['iterations']} iterations" if report["method"] == "arap" else ""
+    if report["method"] == "arap":
+        iterations = f", {report['iterations']} iterations"
+    elif report["lse_solver"] == "iterative":
+        iterations = f", {report['cg_iterations']} CG iterations"
+    else:
+        iterations = ""
     return (
         f"{report['input']} -> {report['output']}: {report['vertices']:,} vertices, "
         f"{report['method']}, bind {report['bind_seconds']:.2f} s, "

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import BACKENDS, METHODS, WEIGHTS
+from ..core import BACKENDS, LSE_SOLVERS, METHODS, WEIGHTS
 from . import selection_files, transforms
 
 MESH_FORMATS = (".obj", ".ply", ".stl")
@@ -96,6 +96,7 @@ class DeformPlan:
     iterations: int
     tolerance: float
     scale_correction: bool
+    lse_solver: str
     json: bool
     progress: bool | None  # None: when stderr is a terminal
     y_up: bool = False  # mesh files are Y-up: convert where they meet a .blend
@@ -111,6 +112,7 @@ class DeformPlan:
             "max_iterations": self.iterations,
             "tolerance": self.tolerance,
             "scale_correction": self.scale_correction,
+            "lse_solver": self.lse_solver,
         }
 
 
@@ -281,6 +283,14 @@ def build_parser():
         action="store_false",
         help="lse: keep the linearized similarities' scale",
     )
+    solver.add_argument(
+        "--lse-solver",
+        choices=LSE_SOLVERS,
+        default="auto",
+        help="lse: factor its system (direct) or solve it by preconditioned conjugate gradients "
+        "(iterative: less memory and a faster bind on large meshes); auto: iterative from "
+        "20k unknown vertices",
+    )
 
     report = deform.add_argument_group("output")
     report.add_argument("--json", action="store_true", help="one JSON object per input on stdout")
@@ -344,6 +354,7 @@ def parse(argv):
         iterations=arguments.iterations,
         tolerance=arguments.tolerance,
         scale_correction=arguments.scale_correction,
+        lse_solver=arguments.lse_solver,
         json=arguments.json,
         progress=arguments.progress,
         y_up=arguments.y_up,

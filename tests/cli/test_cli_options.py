@@ -39,7 +39,8 @@ def test_engine_options_pass_through():
     plan = options.parse(
         ["deform", "a.ply", "-o", "b.stl", "--handle", "h", "--translate", "0", "0", "1",
          "--method", "lse", "--weights", "uniform", "--soft-weight", "10", "--iterations", "3",
-         "--tolerance", "0", "--backend", "superlu", "--no-scale-correction"]
+         "--tolerance", "0", "--backend", "superlu", "--no-scale-correction",
+         "--lse-solver", "iterative"]
     )  # fmt: skip
     assert plan.engine_options() == {
         "method": "lse",
@@ -50,6 +51,7 @@ def test_engine_options_pass_through():
         "max_iterations": 3,
         "tolerance": 0.0,
         "scale_correction": False,
+        "lse_solver": "iterative",
     }
 
 

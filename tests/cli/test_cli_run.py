@@ -93,6 +93,24 @@ def test_cli_gives_the_engines_result(tube_case, method):
     assert report["max_residual"] < 1e-12
 
 
+def test_lse_solver_option_reaches_the_engine_and_the_report(tube_case):
+    case = tube_case
+    arguments = [case["mesh"], "--anchors", case["anchors"], "--handle", case["handle"],
+                 "--rotate", "z", "60", "--method", "lse"]  # fmt: skip
+    results = {}
+    for solver in ("direct", "iterative"):
+        output = case["dir"] / f"lse-{solver}.obj"
+        result = ok(run_cli(*arguments, "-o", output, "--lse-solver", solver, "--json"))
+        results[solver] = json.loads(result.stdout), read_obj_vertices(output)
+    (direct, by_factor), (iterative, by_cg) = results["direct"], results["iterative"]
+    assert (direct["lse_solver"], iterative["lse_solver"]) == ("direct", "iterative")
+    assert direct["cg_iterations"] == 0 < iterative["cg_iterations"]
+    assert iterative["factorizations"] == 1 < direct["factorizations"]
+    np.testing.assert_allclose(by_cg, by_factor, atol=1e-8 * np.ptp(case["vertices"], axis=0).max())
+    summary = ok(run_cli(*arguments, "-o", case["dir"] / "lse.obj", "--lse-solver", "iterative"))
+    assert f"{iterative['cg_iterations']} CG iterations" in summary.stdout
+
+
 def test_sel_and_def_files_of_our_own_tube(tube_case):
     """The Botsch–Sorkine formats without the shared meshes: region {1, 2}, anchors 0, handle 2."""
     case = tube_case
