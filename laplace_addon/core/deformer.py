@@ -211,7 +211,6 @@ class _IterativeSystem:
 
     def __init__(self, unknown_columns, penalty, handle_coupling, preconditioner):
         self.unknown_columns = unknown_columns.tocsr()
-        self.unknown_rows = unknown_columns.T.tocsr()
         self.penalty = None if penalty is None else penalty[:, None]
         self.handle_coupling = handle_coupling
         self.preconditioner = preconditioner
@@ -219,8 +218,11 @@ class _IterativeSystem:
         self.iterations = 0
 
     def apply(self, displacement):
-        """Q_uu d for a (u, j) block."""
-        product = self.unknown_rows @ (self.unknown_columns @ displacement)
+        """Q_uu d for a (u, j) block.
+
+        A_uᵀ is A_u's CSR read as CSC: measured as fast a product as a CSR copy.
+        """
+        product = self.unknown_columns.T @ (self.unknown_columns @ displacement)
         if self.penalty is not None:
             product += self.penalty * displacement
         return product
