@@ -12,8 +12,9 @@
   a frame (forced here), into one solve by the timer at the last pose.
 - ``deform_naive`` / ``deform_lse``: the engine's part of it alone,
   ``deform_affine(motion)`` on a bound deformer, to show where an update's time goes.
-- ``targets_naive`` / ``targets_lse``: ``deform(targets)``, the handle given as
-  positions rather than a map (scripts, the CLI): a backend solve.
+- ``targets_naive`` / ``targets_lse``: ``deform(targets, warm_start=False)``, the
+  handle given as positions rather than a map (scripts, the CLI): a backend solve,
+  or for ``lse`` on large meshes its iterative solve from scratch.
 - ``arap_iteration``: one local/global iteration, warm-started from the previous
   result (``deform(targets)`` with ``max_iterations=1`` after an untimed one):
   the cost of every iteration after the first, and of a frame while dragging.
@@ -145,7 +146,8 @@ class Project:
         elif kind == "deform":
             self.deformers[method].deform_affine(self.case.motion[None])
         elif kind == "targets":
-            self.deformers[method].deform(self.targets)
+            # Cold: an iterative solve would start from the previous sample's answer.
+            self.deformers[method].deform(self.targets, warm_start=False)
         elif phase == "arap_iteration":
             self.result = self.arap_one.deform(self.targets, warm_start=True)
         elif phase == "arap_first_iteration":
@@ -179,4 +181,7 @@ class Project:
         for method, deformer in self.deformers.items():
             facts.setdefault(f"bind_{method}", {})["factorizations"] = deformer.stats.factorizations
             facts[f"bind_{method}"]["backend"] = deformer.stats.backend
+            if method == "lse":
+                facts["bind_lse"]["lse_solver"] = deformer.stats.lse_solver
+                facts["bind_lse"]["cg_iterations"] = deformer.stats.bind_cg_iterations
         return facts

@@ -339,6 +339,12 @@ def render(result):
             if blender.get("solved")
             else "Blender modifier FOUND NO SOLUTION (its ratios compare with a no-op)"
         )
+        lse = case["facts"]["project"].get("bind_lse", {})
+        if lse.get("lse_solver"):
+            solver = lse["lse_solver"]
+            if solver == "iterative":
+                solver += f" ({lse['cg_iterations']} CG iterations at bind)"
+            outcome += f"; lse solver: {solver}"
         parts += [
             "",
             f"{case['name']}: {case['vertices']:,} vertices, {case['triangles']:,} triangles, "

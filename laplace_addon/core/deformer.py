@@ -381,7 +381,8 @@ class LaplacianDeformer:
         vertices; the affine responses are solved together at bind, so
         ``deform_affine`` costs the same, but each ``deform(targets)`` is an
         iterative solve, warm-started from the previous one, 10–100× a
-        back-substitution) or "auto" (iterative from 20,000 unknown vertices)
+        back-substitution) or "auto" (iterative from 20,000 unknown vertices,
+        unless `affine_groups` are given and their responses would not be kept)
 
     Raises
     ------
@@ -518,10 +519,19 @@ class LaplacianDeformer:
             self._check_lse_pinning(labels, component_count, pinned)
 
     def _resolved_lse_solver(self):
-        """The solver ``lse_solver`` means for this many unknowns; see LSE_ITERATIVE_FROM."""
+        """The solver ``lse_solver`` means for this many unknowns; see LSE_ITERATIVE_FROM.
+
+        Handles moved as affine groups whose responses would not be kept get the
+        direct solver whatever the size: each of their updates is then a solve,
+        which must be a back-substitution, not hundreds of CG iterations.
+        """
         if self.lse_solver != "auto":
             return self.lse_solver
-        return "iterative" if len(self.unknown) >= LSE_ITERATIVE_FROM else "direct"
+        if len(self.unknown) < LSE_ITERATIVE_FROM:
+            return "direct"
+        if self._affine_responses_wanted() and not self._affine_responses_fit():
+            return "direct"
+        return "iterative"
 
     def _check_lse_pinning(self, labels, component_count, pinned):
         """LSE leaves a similarity free unless 3 non-collinear constraints hold each part."""
@@ -657,6 +667,20 @@ class LaplacianDeformer:
             penalty, coupling = self._soft_terms(3)
         return _IterativeSystem(unknown_columns, penalty, coupling, naive.factorization)
 
+    def _affine_responses_wanted(self):
+        """Whether bind precomputes affine responses (when they fit)."""
+        return self.affine_groups is not None and self.method != "arap" and len(self.handles) > 0
+
+    def _affine_responses_fit(self):
+        """Whether the responses ``_bind_affine_responses`` keeps fit AFFINE_RESPONSE_BYTES."""
+        columns = 4 * self.affine_group_count
+        naive = self.method == "naive" or self.scale_correction
+        size = len(self.unknown) * columns if naive else 0
+        if self.method == "lse":
+            rows = int(self._near_unknown().sum())
+            size += 9 * (len(self.unknown) + rows) * columns
+        return 8 * size <= AFFINE_RESPONSE_BYTES
+
     def _bind_affine_responses(self):
         """Responses of the linear systems to every entry of the groups' maps.
 
@@ -664,14 +688,9 @@ class LaplacianDeformer:
         transformed coordinates δ + D (V' − V), so it keeps their response
         (rows × 12 per group) instead of the solution's.
         """
-        if self.affine_groups is None or self.method == "arap" or not len(self.handles):
+        if not self._affine_responses_wanted() or not self._affine_responses_fit():
             return
         columns = 4 * self.affine_group_count
-        size = len(self.unknown) * columns if self._naive is not None else 0
-        if self.method == "lse":
-            size += 9 * (len(self.unknown) + len(self._rows)) * columns
-        if 8 * size > AFFINE_RESPONSE_BYTES:
-            return
         rest = self.rest[self.handles]
         groups, count = self.affine_groups, self.affine_group_count
         if self._naive is not None:

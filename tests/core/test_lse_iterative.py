@@ -34,13 +34,13 @@ def grouped_tube():
 
 
 def bind(case, lse_solver, **options):
+    options.setdefault("affine_groups", case.groups)
     return LaplacianDeformer(
         case.vertices,
         case.faces,
         case.anchors,
         case.handles,
         method="lse",
-        affine_groups=case.groups,
         lse_solver=lse_solver,
         **options,
     )
@@ -137,6 +137,23 @@ def test_auto_solves_iteratively_from_the_threshold_of_unknown_vertices(grouped_
     monkeypatch.setattr(deformer, "LSE_ITERATIVE_FROM", unknowns)
     roi = np.arange(len(case.vertices) // 2)
     assert bind(case, "auto", roi=roi).stats.lse_solver == "direct"
+
+
+def test_auto_solves_directly_when_the_affine_responses_would_not_be_kept(
+    grouped_tube, monkeypatch
+):
+    # Every update of such a binding is a solve: a back-substitution, not CG.
+    case = grouped_tube
+    monkeypatch.setattr(deformer, "LSE_ITERATIVE_FROM", 1)
+    assert bind(case, "auto").stats.lse_solver == "iterative"
+    monkeypatch.setattr(deformer, "AFFINE_RESPONSE_BYTES", 1024)
+    bound = bind(case, "auto")
+    assert bound.stats.lse_solver == "direct" and bound.stats.affine_responses == 0
+    # Without groups there are no responses to keep: every deform solves either way.
+    ungrouped = bind(case, "auto", affine_groups=None)
+    assert ungrouped.stats.lse_solver == "iterative"
+    # An explicit choice is kept.
+    assert bind(case, "iterative").stats.lse_solver == "iterative"
 
 
 def test_other_methods_report_no_lse_solver(grouped_tube):
