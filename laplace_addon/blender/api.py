@@ -158,8 +158,12 @@ def as_matrix(value, what):
     return matrix
 
 
-def solver_options(method, weights, constraints, soft_weight, iterations, tolerance, backend):
-    """``LaplacianDeformer`` keyword arguments; ``backend=None`` means the preferences'."""
+def solver_options(
+    method, weights, constraints, soft_weight, iterations, tolerance, backend, lse_solver
+):
+    """``LaplacianDeformer`` keyword arguments; a `backend` or `lse_solver` of None
+    means the preferences'."""
+    settings = preferences.current()
     return {
         "method": method,
         "weights": weights,
@@ -167,7 +171,8 @@ def solver_options(method, weights, constraints, soft_weight, iterations, tolera
         "soft_weight": soft_weight,
         "max_iterations": iterations,
         "tolerance": tolerance,
-        "backend": preferences.current().backend if backend is None else backend,
+        "backend": settings.backend if backend is None else backend,
+        "lse_solver": settings.lse_solver if lse_solver is None else lse_solver,
     }
 
 
@@ -197,6 +202,7 @@ def deform_object(
     iterations=10,
     tolerance=1e-4,
     backend=None,
+    lse_solver=None,
 ):
     """Deform mesh object `obj` from its rest shape and write the result.
 
@@ -213,6 +219,8 @@ def deform_object(
     constraints : "hard" | "soft", with `soft_weight` the penalty weight
     iterations, tolerance : ARAP's iteration cap and relative energy tolerance
     backend : "auto" | "cholmod" | "superlu", or None for the add-on preferences
+    lse_solver : "auto" | "direct" | "iterative" (``lse`` only), or None for the
+        add-on preferences
 
     The first call stores the current shape as the rest shape (a hidden point
     attribute); later calls start from it, so the same arguments give the same
@@ -223,8 +231,8 @@ def deform_object(
     -------
     dict: object, vertices, triangles, anchors, overlap (anchor vertices that a
     handle took over), handles {name: vertex count}, method, backend,
-    bind_seconds, solve_seconds, iterations, max_residual, energy, and the
-    engine's full ``stats``.
+    lse_solver ("" unless ``lse``), bind_seconds, solve_seconds, iterations,
+    max_residual, energy, and the engine's full ``stats``.
 
     Raises
     ------
@@ -245,7 +253,7 @@ def deform_object(
     if len(triangles) == 0:
         raise DeformError(f"'{obj.name}' has no faces to deform")
     options = solver_options(
-        method, weights, constraints, soft_weight, iterations, tolerance, backend
+        method, weights, constraints, soft_weight, iterations, tolerance, backend, lse_solver
     )
     start = time.perf_counter()
     try:
@@ -276,6 +284,7 @@ def deform_object(
         },
         "method": stats.method,
         "backend": stats.backend,
+        "lse_solver": stats.lse_solver,
         "bind_seconds": stats.bind_seconds,
         "solve_seconds": stats.solve_seconds,
         "total_seconds": total_seconds,

@@ -131,6 +131,7 @@ def solver_settings(settings):
         settings.iterations,
         settings.tolerance,
         None,
+        None,
     )
 
 
@@ -229,7 +230,7 @@ def current_binding(obj):
 
     Rebuilt from the file when there is none (after loading or undo) or when
     the solver settings (method, weights, constraints, iterations, tolerance,
-    backend) changed since it was built: those apply at the next update,
+    backend, lse solver) changed since it was built: those apply at the next update,
     while groups and handles need Bind again.
     """
     binding = session.lookup(obj.name, current_topology(obj.data))

@@ -132,9 +132,10 @@ class LAPLACE_OT_bind(_ObjectOperator, bpy.types.Operator):
             if settings.overlap_count
             else ""
         )
+        solver = f"{stats.backend}, {stats.lse_solver}" if stats.lse_solver else stats.backend
         return (
             f"Bound '{obj.name}': {stats.unknowns} unknowns, {len(settings.handles)} handle(s) "
-            f"in {stats.bind_seconds:.3f} s ({stats.backend}){overlap}"
+            f"in {stats.bind_seconds:.3f} s ({solver}){overlap}"
         )
 
 

@@ -12,7 +12,7 @@ import dataclasses
 
 import bpy
 
-from ..core import BACKENDS
+from ..core import BACKENDS, LSE_SOLVERS
 
 _SUBPACKAGE = __package__.rpartition(".")[0]  # ….laplace_addon
 ADDON_PACKAGE = _SUBPACKAGE.rpartition(".")[0] or _SUBPACKAGE
@@ -21,6 +21,22 @@ _BACKEND_ITEMS = {
     "auto": ("Automatic", "CHOLMOD when available, SuperLU otherwise"),
     "cholmod": ("CHOLMOD", "Sparse Cholesky (cholespy): the fastest solves"),
     "superlu": ("SuperLU", "SciPy's sparse LU, always available"),
+}
+_LSE_SOLVER_ITEMS = {
+    "auto": (
+        "Automatic",
+        "Iterative on large meshes (from 20,000 free vertices), direct otherwise",
+    ),
+    "direct": (
+        "Direct",
+        "Factor LSE's system: every solve a back-substitution, but minutes and gigabytes "
+        "to bind a 100k-vertex mesh",
+    ),
+    "iterative": (
+        "Iterative",
+        "Conjugate gradients: binds large meshes faster in half the memory; moving Empties "
+        "costs the same, a script's deform with handle positions is slower",
+    ),
 }
 _EMPTY_DISPLAY_ITEMS = [
     ("PLAIN_AXES", "Plain Axes", ""),
@@ -35,6 +51,7 @@ class Settings:
     """The preference values as plain data."""
 
     backend: str = "auto"
+    lse_solver: str = "auto"
     warm_start: bool = True
     handle_display: str = "ARROWS"
 
@@ -50,6 +67,12 @@ class LaplacePreferences(bpy.types.AddonPreferences):
         description="Sparse factorization used to bind",
         items=[(name, *_BACKEND_ITEMS[name]) for name in BACKENDS],
         default=DEFAULTS.backend,
+    )
+    lse_solver: bpy.props.EnumProperty(
+        name="LSE Solver",
+        description="How the lse method solves its system",
+        items=[(name, *_LSE_SOLVER_ITEMS[name]) for name in LSE_SOLVERS],
+        default=DEFAULTS.lse_solver,
     )
     warm_start: bpy.props.BoolProperty(
         name="Warm Start",
@@ -67,6 +90,7 @@ class LaplacePreferences(bpy.types.AddonPreferences):
         layout = self.layout
         layout.use_property_split = True
         layout.prop(self, "backend")
+        layout.prop(self, "lse_solver")
         layout.prop(self, "warm_start")
         layout.prop(self, "handle_display")
 
@@ -79,6 +103,7 @@ def current():
         return DEFAULTS
     return Settings(
         backend=preferences.backend,
+        lse_solver=preferences.lse_solver,
         warm_start=preferences.warm_start,
         handle_display=preferences.handle_display,
     )

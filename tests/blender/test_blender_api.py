@@ -90,3 +90,19 @@ def test_solver_backend_choice(strip):
         strip, "fixed", {"tip": Matrix.Translation((0, 0, 1))}, backend="superlu"
     )
     assert info["backend"] == "superlu"
+
+
+def test_lse_solver_choice_gives_the_same_mesh(strip):
+    rest = mesh_io.read_positions(strip.data)
+    turn = {
+        "tip": Matrix.Translation((0.3, 0.0, 1.0)) @ Euler((0.5, 0.0, 0.0)).to_matrix().to_4x4()
+    }
+    results = {}
+    for solver in ("direct", "iterative"):
+        info = laplace_addon.deform_object(strip, "fixed", turn, method="lse", lse_solver=solver)
+        assert info["lse_solver"] == info["stats"]["lse_solver"] == solver
+        results[solver] = mesh_io.read_positions(strip.data)
+    assert np.abs(results["direct"] - rest).max() > 0.5
+    np.testing.assert_allclose(results["iterative"], results["direct"], atol=1e-5)
+    # The preferences' choice when none is given: the defaults here (no add-on enabled).
+    assert laplace_addon.deform_object(strip, "fixed", turn, method="lse")["lse_solver"] == "direct"

@@ -96,6 +96,14 @@ def test_enabled_addon_preferences_choose_the_solver(empty_scene):
 
         binding = session.lookup(obj.name, mesh_io.topology_signature(obj.data))
         assert binding.deformer.stats.backend == "superlu"
+
+        # The LSE solver preference reaches the next bind of an lse object.
+        addon_preferences.lse_solver = "iterative"
+        assert preferences.current().lse_solver == "iterative"
+        obj.laplace_deform.method = "lse"
+        assert bpy.ops.laplace.bind() == {"FINISHED"}
+        binding = session.lookup(obj.name, mesh_io.topology_signature(obj.data))
+        assert binding.deformer.stats.lse_solver == "iterative"
     finally:
         addon_utils.disable("laplace_addon", default_set=True)
     assert not hasattr(bpy.types.Object, "laplace_deform")
