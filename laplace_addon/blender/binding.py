@@ -288,7 +288,10 @@ def solve_live(obj, depsgraph=None, force=False, warm_start=None):
         # Every handle at its bind pose: the rest shape is the exact minimizer.
         positions = binding.deformer.rest
     else:
-        positions = binding.solve(deltas, warm_start=warm_start)
+        try:
+            positions = binding.solve(deltas, warm_start=warm_start)
+        except ValueError as error:  # an iterative solve that did not converge
+            raise DeformError(f"cannot solve '{obj.name}': {error}") from error
     write_deformed(obj, positions)
     with handlers_paused():
         for handle, current in zip(settings.handles, local_matrices, strict=True):

@@ -71,6 +71,26 @@ def test_live_update_in_edit_mode_writes_nothing_and_says_why(bound_moved):
     assert obj.laplace_deform.status == ""
 
 
+def test_a_live_solve_the_engine_refuses_writes_nothing_and_says_why(bound_moved, monkeypatch):
+    # Such as lse's iterative solver not converging: a ValueError from the engine.
+    from laplace_addon.blender import session
+
+    obj, empty = bound_moved
+    before = positions(obj)
+    deformer = session.lookup_name(obj.name).deformer
+
+    def refuse(*_args, **_kwargs):
+        raise ValueError("conjugate gradients did not converge in 2000 iterations")
+
+    monkeypatch.setattr(deformer, "deform_affine", refuse)
+    move_and_update(empty)
+
+    assert obj.laplace_deform.status == (
+        "cannot solve 'Strip': conjugate gradients did not converge in 2000 iterations"
+    )
+    np.testing.assert_array_equal(positions(obj), before)
+
+
 def test_shape_keys_are_refused(strip):
     obj, _ = strip
     obj.shape_key_add(name="Basis")
