@@ -14,10 +14,9 @@ weighted least squares, a penalty w² ‖v'_c − u_c‖² per constrained verte
   gradients preconditioned by the naive factor for each of x, y and z
   (``"iterative"``, conjugate_gradients.py), which binds large meshes in half
   the memory or less, at the cost of a slower ``deform(targets)``. Then the
-  paper's scale correction:
-  the linearized T_i admit a scale, which shrinks protrusions under large
-  rotations, so each transformed δ_i is given back its rest length and V'
-  re-solved with the naive system.
+  paper's scale correction: the linearized T_i admit a scale, which shrinks
+  protrusions under large rotations, so each transformed δ_i is given back its
+  rest length and V' re-solved with the naive system.
 - ``arap`` — As-Rigid-As-Possible [Sorkine and Alexa 2007] (arap.py): local
   rotations / global Poisson solve on the factored cotangent Laplacian,
   accelerated by L-BFGS with that factor as its initial inverse Hessian (so
@@ -134,7 +133,40 @@ class DeformerStats:
         return dataclasses.asdict(self)
 
 
-class _ReducedSystem:
+class _LinearSystem:
+    """What every reduced system does with its ``_solve(rhs, initial)``: the
+    solutions for handle displacements, and the precomputed affine responses.
+
+    ``iterations`` counts the iterations of the latest solve (0 for a
+    back-substitution).
+    """
+
+    handle_coupling = None
+    responses = None
+    iterations = 0
+
+    def precompute_responses(self, motion_basis):
+        """Solve once for each column of the (h·dofs, c) handle-displacement basis, as one block."""
+        self.responses = self._solve((self.handle_coupling @ motion_basis).toarray())
+
+    def solve(self, handle_displacement, extra=None, motion=None, initial=None):
+        """d_u for the handle displacement, or for its `motion` coordinates when precomputed.
+
+        `initial`, a guess at d_u, is where an iterative solve starts.
+        """
+        self.iterations = 0
+        if motion is not None and self.responses is not None:
+            displacement = self.responses @ motion
+            if extra is not None:
+                displacement += self._solve(extra)
+            return displacement
+        rhs = self.handle_coupling @ handle_displacement
+        if extra is not None:
+            rhs = rhs + extra
+        return self._solve(rhs, initial)
+
+
+class _ReducedSystem(_LinearSystem):
     """A quadratic energy in the displacement d = V' − V, reduced to its unknowns.
 
         Q_uu d_u = −Q_uh d_h + extra          (hard handles: d_h given)
@@ -159,38 +191,21 @@ class _ReducedSystem:
         self.factorization = factorize(lower_block, backend)
         self.factor_seconds = time.perf_counter() - start
         self.handle_coupling = handle_coupling
-        self.responses = None
         self.matrix = matrix
 
     def residual(self, displacement, handle_displacement, extra):
         """Q_uu d_u − (load of the handles + extra): half the energy's gradient in d_u."""
         return self.matrix @ displacement - self.handle_coupling @ handle_displacement - extra
 
-    def precompute_responses(self, motion_basis):
-        """Solve once for each column of the (h·dofs, c) handle-displacement basis."""
-        self.responses = self.factorization.solve((self.handle_coupling @ motion_basis).toarray())
-
-    def solve(self, handle_displacement, extra=None, motion=None, initial=None):
-        """d_u for the handle displacement, or for its `motion` coordinates when precomputed.
-
-        `initial`, a guess at d_u, is what an iterative solve starts from; a
-        back-substitution has no use for it.
-        """
-        if motion is not None and self.responses is not None:
-            displacement = self.responses @ motion
-            if extra is not None:
-                displacement += self.factorization.solve(extra)
-            return displacement
-        rhs = self.handle_coupling @ handle_displacement
-        if extra is not None:
-            rhs = rhs + extra
+    def _solve(self, rhs, initial=None):
+        """A back-substitution, which has no use for a guess."""
         return self.factorization.solve(rhs)
 
 
-class _IterativeSystem:
+class _IterativeSystem(_LinearSystem):
     """LSE's Q_uu = A_uᵀA_u (+ the soft penalty) solved by block PCG, never formed.
 
-    The interface of ``_ReducedSystem``, for the same equations. Q_uu d is
+    ``_ReducedSystem``'s equations, solved iteratively. Q_uu d is
     applied as A_uᵀ(A_u d): A_u, the unknowns' columns of LSE's rows, has a third
     of Q_uu's entries (1-ring rows against Q's 2-ring ones) and measured as fast
     a product. The preconditioner is the naive system on the same unknowns
@@ -214,8 +229,6 @@ class _IterativeSystem:
         self.penalty = None if penalty is None else penalty[:, None]
         self.handle_coupling = handle_coupling
         self.preconditioner = preconditioner
-        self.responses = None
-        self.iterations = 0
 
     def apply(self, displacement):
         """Q_uu d for a (u, j) block.
@@ -253,23 +266,6 @@ class _IterativeSystem:
                 "the system instead"
             ) from error
         return solution
-
-    def precompute_responses(self, motion_basis):
-        """Solve once for each column of the (h·dofs, c) handle-displacement basis, as one block."""
-        self.responses = self._solve((self.handle_coupling @ motion_basis).toarray())
-
-    def solve(self, handle_displacement, extra=None, motion=None, initial=None):
-        """As ``_ReducedSystem.solve``, starting from the guess `initial` at d_u if given."""
-        self.iterations = 0
-        if motion is not None and self.responses is not None:
-            displacement = self.responses @ motion
-            if extra is not None:
-                displacement += self._solve(extra)
-            return displacement
-        rhs = self.handle_coupling @ handle_displacement
-        if extra is not None:
-            rhs = rhs + extra
-        return self._solve(rhs, initial)
 
 
 def _reduced_columns(unknown, handles, rows_operator):
