@@ -19,6 +19,8 @@ def options_from(arguments=None):
     parser.add_argument("--sizes", type=int, nargs="+", help="tube vertex counts")
     parser.add_argument("--repeats", type=int, help="samples per phase (median taken)")
     parser.add_argument("--bind-repeats", type=int, help="samples of binds/precomputations")
+    parser.add_argument("--fast-repeats", type=int,
+                        help="samples of the phases whose samples all stay under 2 s")  # fmt: skip
     parser.add_argument("--scan", action=argparse.BooleanOptionalAction, default=None,
                         help="include igea.ply from ../shared/meshes when present")  # fmt: skip
     parser.add_argument("--memory", action=argparse.BooleanOptionalAction, default=True,
@@ -37,11 +39,12 @@ def options_from(arguments=None):
         scan=(not quick) if args.scan is None else args.scan,
         repeats=args.repeats or (3 if quick else 5),
         bind_repeats=args.bind_repeats or (1 if quick else 3),
+        fast_repeats=args.fast_repeats or (5 if quick else 15),
         memory=args.memory,
         convergence=args.convergence,
         quick=quick,
     )
-    for name in ("repeats", "bind_repeats"):
+    for name in ("repeats", "bind_repeats", "fast_repeats"):
         if getattr(options, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be at least 1")
     if any(size < 100 for size in options.sizes):

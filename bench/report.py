@@ -1,8 +1,10 @@
-"""Ratios, targets, growth exponents and the printed tables, all from the raw medians.
+"""Ratios, targets, growth exponents and the printed tables, all from the raw samples.
 
-Every number printed is derived here from the per-phase medians of one run, so
-the JSON's ratios can be checked against its own raw numbers.
+Every number printed is derived here from the per-phase samples of one run and
+their medians, so the JSON's ratios can be checked against its own raw numbers.
 """
+
+import statistics
 
 import numpy as np
 
@@ -87,14 +89,20 @@ def ratio_key(numerator, denominator):
 
 
 def ratios(phases):
-    """Every table ratio of one case: project phase median / counterpart median."""
+    """Every table ratio of one case: the median over rounds of phase sample / peer sample.
+
+    Sample i of every phase was taken in round i (``run.measure_case``), a few
+    phases after or before its peer's, so each round's quotient compares the two
+    under the same conditions of this shared machine; the median of the
+    quotients is unmoved by a slow spell that shifts one median of a quotient of
+    medians. With one sample each (binds) it is the quotient of the two.
+    """
     result = {}
     for phase, peers in COUNTERPARTS.items():
         for peer in peers:
             if phase in phases and peer in phases:
-                result[ratio_key(phase, peer)] = (
-                    phases[phase]["median_s"] / phases[peer]["median_s"]
-                )
+                rounds = zip(phases[phase]["samples_s"], phases[peer]["samples_s"], strict=False)
+                result[ratio_key(phase, peer)] = statistics.median(a / b for a, b in rounds)
     return result
 
 
@@ -313,13 +321,22 @@ def convergence_table(result):
     return markdown_table(header, rows)
 
 
+def _sampling(meta):
+    counts = f"medians of {meta['repeats']} samples per phase, {meta['bind_repeats']} for binds"
+    if "fast_repeats" in meta:  # absent from runs before fast phases were resampled
+        counts += (
+            f", up to {meta['fast_repeats']} for phases under {meta['fast_sample_s']:g} s;"
+            " ratios are medians of same-round quotients"
+        )
+    return f"{counts}; memory: {meta['memory_method']}"
+
+
 def render(result):
     """The whole report as text (markdown tables)."""
     meta = result["meta"]
     parts = [
         f"Laplace benchmark — {meta['date']}, {meta['machine']}",
-        f"medians of {meta['repeats']} runs ({meta['bind_repeats']} for binds/precomputations); "
-        f"memory: {meta['memory_method']}",
+        _sampling(meta),
         f"project update path: {meta['update_path']}",
         "",
         "Targets (ratios at ≥ 50k vertices, same run):",

@@ -19,6 +19,10 @@ SYSTEMS = ("blender", "project", "libigl")
 FULL_SIZES = (10_000, 50_000, 100_000)
 QUICK_SIZES = (2_000, 5_000)
 WARM_UP_SIZE = 300
+# A phase whose samples all stay under this keeps being sampled up to
+# ``Options.fast_repeats`` times: its median and its paired ratios then rest on
+# more rounds for a few seconds more.
+FAST_SAMPLE_SECONDS = 2.0
 
 
 @dataclasses.dataclass
@@ -27,6 +31,7 @@ class Options:
     scan: bool = True
     repeats: int = 5
     bind_repeats: int = 3
+    fast_repeats: int = 15
     memory: bool = True
     convergence: bool = True
     quick: bool = False
@@ -63,7 +68,8 @@ def measure_case(case, options):
     The systems coexist and their samples are interleaved: every round takes one
     sample of each phase of each system in turn, so a slow spell of this shared
     machine falls on the phases a ratio compares alike instead of on whichever
-    system happened to be measured then. Blender's system is built first: it
+    system happened to be measured then, and sample i of every phase is from
+    round i (``report.ratios`` pairs them). Blender's system is built first: it
     starts the empty scene the project's objects are then added to.
     """
     systems = [system_class(name)(case) for name in SYSTEMS]
@@ -71,18 +77,23 @@ def measure_case(case, options):
     for system in systems:
         for phase in system.phases:
             key = f"{system.name}.{phase}"
-            repeats = options.bind_repeats if key in report.EXPENSIVE_PHASES else options.repeats
+            expensive = key in report.EXPENSIVE_PHASES
+            repeats = options.bind_repeats if expensive else options.repeats
+            most = repeats if expensive else max(repeats, options.fast_repeats)
             system.setup(phase)
-            plan.append((system, phase, key, repeats))
-    seconds = {key: [] for _, _, key, _ in plan}
-    for round_index in range(max(repeats for *_, repeats in plan)):
-        for system, phase, key, repeats in plan:
-            if round_index < repeats:
-                seconds[key].append(sample(system, phase))
+            plan.append((system, phase, key, repeats, most))
+    seconds = {key: [] for _, _, key, _, _ in plan}
+    for round_index in range(max(most for *_, most in plan)):
+        for system, phase, key, repeats, most in plan:
+            taken = seconds[key]
+            # Once a phase stops being sampled it never resumes: sample i is round i's.
+            fast = len(taken) == round_index and max(taken, default=0.0) < FAST_SAMPLE_SECONDS
+            if round_index < repeats or (round_index < most and fast):
+                taken.append(sample(system, phase))
     phases = {}
-    for _, _, key, _ in plan:
+    for _, _, key, _, _ in plan:
         phases[key] = {"median_s": statistics.median(seconds[key]), "samples_s": seconds[key]}
-        log(f"  {key}: {phases[key]['median_s']:.4f} s")
+        log(f"  {key}: {phases[key]['median_s']:.4f} s ({len(seconds[key])} samples)")
     facts = {system.name: system.facts() for system in systems}
     for system in systems:
         system.close()
@@ -150,6 +161,8 @@ def meta(options):
         "environment": {k: v for k, v in os.environ.items() if k.startswith("OPENBLAS")},
         "repeats": options.repeats,
         "bind_repeats": options.bind_repeats,
+        "fast_repeats": options.fast_repeats,
+        "fast_sample_s": FAST_SAMPLE_SECONDS,
         "quick": options.quick,
         "sizes": list(options.sizes),
     }

@@ -15,6 +15,7 @@ pytest.importorskip("bpy", reason="the benchmark drives Blender through the bpy 
 pytest.importorskip("igl", reason="the benchmark compares with libigl")
 
 from bench import report
+from bench import run as bench_run
 
 pytestmark = pytest.mark.blender
 SIZES = (300, 600)
@@ -56,9 +57,18 @@ def test_cases_hold_every_phase_with_samples_medians_and_memory(run):
     for case in result["cases"]:
         assert set(case["phases"]) == PHASES
         for key, entry in case["phases"].items():
-            expensive = key in report.EXPENSIVE_PHASES
-            repeats = meta["bind_repeats"] if expensive else meta["repeats"]
-            assert len(entry["samples_s"]) == repeats
+            samples = entry["samples_s"]
+            if key in report.EXPENSIVE_PHASES:
+                assert len(samples) == meta["bind_repeats"]
+            else:
+                # At least `repeats`; more only while every sample stays fast, and then
+                # up to `fast_repeats` unless one turns slow.
+                fast = bench_run.FAST_SAMPLE_SECONDS
+                assert meta["repeats"] <= len(samples) <= meta["fast_repeats"]
+                if len(samples) > meta["repeats"]:
+                    assert max(samples[:-1]) < fast
+                if len(samples) < meta["fast_repeats"]:
+                    assert max(samples) >= fast or len(samples) == meta["repeats"]
             assert entry["median_s"] == statistics.median(entry["samples_s"])
             assert all(seconds > 0 for seconds in entry["samples_s"])
             if key in report.NO_MEMORY_PHASES:
@@ -70,7 +80,7 @@ def test_cases_hold_every_phase_with_samples_medians_and_memory(run):
             assert entry["memory_method"] in meta["memory_method"]
 
 
-def test_ratios_are_the_medians_divided(run):
+def test_ratios_are_the_medians_of_same_round_quotients(run):
     result, _, _ = run
     for case in result["cases"]:
         phases = case["phases"]
@@ -79,10 +89,10 @@ def test_ratios_are_the_medians_divided(run):
         }
         assert set(case["ratios"]) == expected
         for key, value in case["ratios"].items():
-            numerator, denominator = key.split(" / ")
-            assert value == pytest.approx(
-                phases[numerator]["median_s"] / phases[denominator]["median_s"], rel=1e-12
-            )
+            numerator, denominator = (phases[name]["samples_s"] for name in key.split(" / "))
+            rounds = min(len(numerator), len(denominator))
+            quotients = np.divide(numerator[:rounds], denominator[:rounds])
+            assert value == pytest.approx(float(np.median(quotients)), rel=1e-12)
 
 
 def test_growth_exponents_fit_the_medians(run):
