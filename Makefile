@@ -11,9 +11,11 @@ $(VENV)/.installed: requirements-test.txt
 	$(PY) -m pip install --quiet -r requirements-test.txt
 	touch $@
 
-## test: create .venv (Python 3.11, pinned bpy/scipy/cholespy/libigl), lint, run the whole suite
+## test: create .venv (Python 3.11, pinned bpy/scipy/cholespy/libigl), lint, check formatting,
+## run the whole suite
 test: $(VENV)/.installed
 	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
 	$(PY) -m pytest
 
 ## bench: the benchmark against Blender's Laplacian Deform and libigl (README "Benchmark");
