@@ -507,8 +507,9 @@ class LaplacianDeformer:
         unknown = movable & in_triangle & ~floating
         if self.constraints == "hard":
             unknown &= ~(anchor | handle)
-        self._unknown_mask = unknown
         self.unknown = np.flatnonzero(unknown)
+        # The rows and cells that can change: the unknowns and their neighbours.
+        self._near_unknown = unknown | (self._adjacency @ unknown.astype(float) > 0)
         self._soft_anchors = self.anchors[unknown[self.anchors]]
         self.stats.unknowns = len(self.unknown)
         if self.method == "lse" and len(self.unknown):
@@ -569,10 +570,6 @@ class LaplacianDeformer:
 
     # Systems ---------------------------------------------------------------
 
-    def _near_unknown(self):
-        """Vertices that are unknown or adjacent to one: the rows/cells that can change."""
-        return self._unknown_mask | (self._adjacency @ self._unknown_mask.astype(float) > 0)
-
     def _soft_terms(self, dofs_per_vertex):
         """The soft constraints' penalty diagonal on the unknowns and their handle coupling.
 
@@ -618,7 +615,7 @@ class LaplacianDeformer:
         return system
 
     def _bind_systems(self):
-        near_unknown = self._near_unknown()
+        near_unknown = self._near_unknown
         self._rows = np.flatnonzero(near_unknown)
         if self.method in ("naive", "lse"):
             laplacian = laplacian_from_edges(self.edges, self.edge_weights, len(self.rest))
@@ -673,7 +670,7 @@ class LaplacianDeformer:
         naive = self.method == "naive" or self.scale_correction
         size = len(self.unknown) * columns if naive else 0
         if self.method == "lse":
-            rows = int(self._near_unknown().sum())
+            rows = int(self._near_unknown.sum())
             size += 9 * (len(self.unknown) + rows) * columns
         return 8 * size <= AFFINE_RESPONSE_BYTES
 
