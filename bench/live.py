@@ -133,7 +133,7 @@ class LiveUpdate:
 
     def solve_count(self):
         """How many times the engine has solved for this object's binding."""
-        binding = session.lookup(self.obj.name, mesh_io.topology_signature(self.obj.data))
+        binding = session.lookup(self.obj, mesh_io.topology_signature(self.obj.data))
         return binding.deformer.stats.deform_calls
 
     def check_drag(self, expected, coalesced):

@@ -28,6 +28,10 @@ from .session import (
 # Mesh ID property holding the topology signature the stored rest shape belongs to.
 # The leading underscore hides it from the Custom Properties panel.
 REST_TOPOLOGY_KEY = "_laplace_rest_topology"
+# Mesh ID property holding the signature of the positions Laplace last wrote: any
+# other change to them (Edit Mode, Apply Scale, Set Origin) would be lost by the
+# next write from the stored rest shape.
+WRITTEN_SHAPE_KEY = "_laplace_written_shape"
 
 
 class DeformError(ValueError):
@@ -69,7 +73,24 @@ def rest_positions(obj):
             f"the vertices or faces of '{obj.name}' changed since its rest shape was stored: "
             "Apply (keep the current shape as rest) or Unbind before deforming again"
         )
+    check_unedited(obj)
     return rest
+
+
+def check_unedited(obj):
+    """Raise ``DeformError`` if `obj`'s positions are no longer those Laplace last wrote.
+
+    A vertex moved in Edit Mode, Apply Scale or Set Origin changes them; a
+    write from the stored rest shape would silently undo that edit.
+    """
+    mesh = obj.data
+    written = mesh.get(WRITTEN_SHAPE_KEY)
+    if written is not None and written != mesh_io.positions_signature(mesh_io.read_positions(mesh)):
+        raise DeformError(
+            f"the vertex positions of '{obj.name}' were changed outside Laplace since it last "
+            "wrote them (Edit Mode, Apply Scale, Set Origin…): undo that, or Apply (keep the "
+            "current shape as rest) or Unbind (keep the mesh as it is) before deforming again"
+        )
 
 
 def has_stored_rest(obj):
@@ -88,8 +109,9 @@ def drop_rest(obj):
     """Forget `obj`'s stored rest shape (its current shape becomes the rest)."""
     mesh = obj.data
     mesh_io.remove_attribute(mesh, REST_ATTRIBUTE)
-    if REST_TOPOLOGY_KEY in mesh:
-        del mesh[REST_TOPOLOGY_KEY]
+    for key in (REST_TOPOLOGY_KEY, WRITTEN_SHAPE_KEY):
+        if key in mesh:
+            del mesh[key]
 
 
 def _check_group(obj, name, role):
@@ -186,7 +208,8 @@ def write_deformed(obj, positions):
     """Write solved positions to `obj`, refusing non-finite ones."""
     check_finite(obj, positions)
     with handlers_paused():
-        mesh_io.write_positions(obj.data, positions)
+        written = mesh_io.write_positions(obj.data, positions)
+        obj.data[WRITTEN_SHAPE_KEY] = mesh_io.positions_signature(written)
 
 
 def deform_object(

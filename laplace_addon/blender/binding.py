@@ -18,7 +18,9 @@ import numpy as np
 
 from . import mesh_io, preferences, session
 from .api import (
+    REST_TOPOLOGY_KEY,
     DeformError,
+    check_unedited,
     check_writable,
     drop_rest,
     has_stored_rest,
@@ -87,6 +89,22 @@ def check_handles(obj):
             )
 
 
+def check_bound_groups(obj):
+    """Raise ``DeformError`` unless each handle still names the vertex group it was bound with.
+
+    The stored roles number the handles in their list order at bind: a handle
+    removed, added or pointed at another group would otherwise move the
+    vertices of the handle that held its place.
+    """
+    for number, handle in enumerate(obj.laplace_deform.handles, start=1):
+        if handle.vertex_group != handle.bound_group:
+            was = f"'{handle.bound_group}'" if handle.bound_group else "no handle"
+            raise DeformError(
+                f"handle {number} of '{obj.name}' is '{handle.vertex_group}' but was {was} "
+                "at bind: Bind again"
+            )
+
+
 def handle_deltas(obj, depsgraph=None):
     """(k, 4, 4) local-space motions D_k of the handles since bind, and the local matrices."""
     settings = obj.laplace_deform
@@ -106,17 +124,22 @@ def handle_deltas(obj, depsgraph=None):
     return np.stack(deltas), np.stack(locals_)
 
 
-def current_topology(mesh):
-    """`mesh`'s topology signature, hashed again only after a foreign geometry change.
+def current_topology(obj):
+    """`obj`'s topology signature, verified again only after a foreign geometry change.
 
     The handlers report every geometry update (``session.geometry_updated``);
     the element counts are compared on every call, so a change of counts is
-    never missed even before its update arrives.
+    never missed even before its update arrives. Verifying also checks that
+    the positions are still those Laplace wrote (``check_unedited``) unless the
+    topology itself changed, which the rest shape's check reports.
     """
+    mesh = obj.data
     counts = mesh_io.element_counts(mesh)
     signature = session.trusted_topology(mesh.name, counts)
     if signature is None:
         signature = mesh_io.topology_signature(mesh)
+        if signature == mesh.get(REST_TOPOLOGY_KEY):
+            check_unedited(obj)
         session.trust_topology(mesh.name, counts, signature)
     return signature
 
@@ -153,6 +176,9 @@ def bind(obj, progress=None):
     check_writable(obj)
     check_handles(obj)
     settings = obj.laplace_deform
+    for handle in settings.handles:
+        # A reference pose that cannot be inverted would fail every later move.
+        inverse(local_matrix(obj, handle.empty), f"'{handle.empty.name}'")
     rest = rest_positions(obj)
     report(0.1)
     roles, overlap = selection_roles(
@@ -181,8 +207,9 @@ def bind(obj, progress=None):
         mesh_io.write_point_ints(obj.data, ROLE_ATTRIBUTE, roles)
         for handle in settings.handles:
             record_reference(obj, handle)
+            handle.bound_group = handle.vertex_group
         write_deformed(obj, rest)
-        session.store(obj.name, binding)
+        session.store(obj, binding)
         settings.is_bound = True
         settings.overlap_count = overlap
         settings.bind_seconds = binding.deformer.stats.bind_seconds
@@ -208,7 +235,7 @@ def rebind_from_file(obj):
             f"'{obj.name}' was bound with {max(handle_count, 0)} handle(s) and now has "
             f"{len(settings.handles)}: Bind again"
         )
-    topology = current_topology(mesh)
+    topology = current_topology(obj)
     try:
         binding = session.Binding.build(
             rest,
@@ -220,7 +247,7 @@ def rebind_from_file(obj):
         )
     except ValueError as error:
         raise DeformError(f"cannot rebind '{obj.name}': {error}") from error
-    session.store(obj.name, binding)
+    session.store(obj, binding)
     settings.bind_seconds = binding.deformer.stats.bind_seconds
     return binding
 
@@ -233,7 +260,7 @@ def current_binding(obj):
     backend, lse solver) changed since it was built: those apply at the next update,
     while groups and handles need Bind again.
     """
-    binding = session.lookup(obj.name, current_topology(obj.data))
+    binding = session.lookup(obj, current_topology(obj))
     if binding is None or binding.options != solver_settings(obj.laplace_deform):
         binding = rebind_from_file(obj)
     if binding.handle_count != len(obj.laplace_deform.handles):
@@ -246,8 +273,9 @@ def _live_state(obj, depsgraph):
     settings = obj.laplace_deform
     check_writable(obj)
     check_handles(obj)
+    check_bound_groups(obj)
     deltas, local_matrices = handle_deltas(obj, depsgraph)
-    cached = session.lookup_name(obj.name)
+    cached = session.lookup_any(obj)
     if cached is not None and cached.options != solver_settings(settings):
         return deltas, local_matrices, True  # a solver setting changed: show its result now
     due = not all(
@@ -279,6 +307,9 @@ def solve_live(obj, depsgraph=None, force=False, warm_start=None):
     settings = obj.laplace_deform
     deltas, local_matrices, due = _live_state(obj, depsgraph)
     if not due and not force:
+        if settings.status:  # the object is solvable again and its shape current
+            with handlers_paused():
+                settings.status = ""
         return False
     binding = current_binding(obj)
     if warm_start is None:
@@ -333,8 +364,8 @@ def unbind(obj):
     except DeformError:
         rest = None
         warning = (
-            f"the vertices or faces of '{obj.name}' changed since bind, so its rest shape "
-            "cannot be restored: unbound, and the mesh stays as it is"
+            f"the vertices, faces or positions of '{obj.name}' were edited since bind, so "
+            "its rest shape is not restored: unbound, and the mesh stays as it is"
         )
     with handlers_paused():
         if rest is not None:
@@ -356,7 +387,7 @@ def apply(obj):
 
 
 def _forget(obj):
-    session.forget(obj.name)
+    session.forget(obj)
     drop_rest(obj)
     mesh_io.remove_attribute(obj.data, ROLE_ATTRIBUTE)
     settings = obj.laplace_deform

@@ -11,6 +11,7 @@ evaluated mesh, and reads that attribute in one call. Nothing is left behind,
 and the user's object and its modifier stack are not touched.
 """
 
+import functools
 import hashlib
 
 import bpy
@@ -38,7 +39,10 @@ def read_positions(mesh):
 
 
 def write_positions(mesh, positions):
-    """Set the vertex positions of `mesh` from an (n, 3) array and tag it for redraw."""
+    """Set the vertex positions of `mesh` from an (n, 3) array and tag it for redraw.
+
+    Returns the float32 coordinates as stored, (3n,).
+    """
     buffer = np.ascontiguousarray(positions, dtype=np.float32).ravel()
     if buffer.size != len(mesh.vertices) * 3:
         raise ValueError(
@@ -46,6 +50,31 @@ def write_positions(mesh, positions):
         )
     mesh.attributes["position"].data.foreach_set("vector", buffer)
     mesh.update()
+    return buffer
+
+
+@functools.lru_cache(maxsize=4)
+def _signature_multipliers(count):
+    # Odd, so invertible modulo 2⁶⁴: a change of any one word always changes the sum.
+    golden, offset = np.uint64(0x9E3779B97F4A7C15), np.uint64(0x632BE59BD9B4E019)
+    return (np.arange(count, dtype=np.uint64) * golden + offset) | np.uint64(1)
+
+
+def positions_signature(positions):
+    """A short string that changes whenever any vertex position changes.
+
+    The float32 coordinates as Blender stores them, read as 64-bit words and
+    summed with odd position-dependent multipliers modulo 2⁶⁴: integer
+    arithmetic, so the same on every machine, and cheaper than a cryptographic
+    hash of the same bytes (it runs on every live write). It detects edits;
+    it is not meant to withstand deliberate collisions.
+    """
+    words = np.ascontiguousarray(positions, dtype=np.float32).ravel()
+    if words.size % 2:
+        words = np.append(words, np.float32(0.0))
+    words = words.view(np.uint64)
+    total = int(words @ _signature_multipliers(words.size)) if words.size else 0
+    return f"{len(words)}w-{total:016x}"
 
 
 def loop_triangles(mesh):

@@ -82,7 +82,7 @@ class LAPLACE_PT_deform(bpy.types.Panel):
         stats.label(text=f"Solve: {settings.solve_seconds * 1000:.1f} ms")
         stats.label(text=f"Iterations: {settings.last_iterations}")
         stats.label(text=f"Largest residual: {settings.max_residual:.2e}")
-        cached = session.lookup_name(obj.name)
+        cached = session.lookup_any(obj)
         if cached is not None and cached.options != binding.solver_settings(settings):
             box.label(text="Solver settings changed: they apply at the next update", icon="INFO")
         if settings.status:

@@ -63,6 +63,11 @@ class LaplaceHandle(bpy.types.PropertyGroup):
         options={"HIDDEN"},
         description="The Empty's transform in the mesh's local space at the latest solve",
     )
+    bound_group: bpy.props.StringProperty(
+        name="Bound Group",
+        options={"HIDDEN"},
+        description="The vertex group this handle had at bind (empty if added since)",
+    )
 
 
 class LaplaceDeformSettings(bpy.types.PropertyGroup):

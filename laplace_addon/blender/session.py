@@ -16,6 +16,7 @@ Per-vertex roles (the ``.laplace_role`` INT point attribute):
 
 import dataclasses
 
+import bpy
 import numpy as np
 
 from ..core import LaplacianDeformer
@@ -140,26 +141,31 @@ def geometry_updated(mesh_names):
         _trusted_topology.pop(name, None)
 
 
-def lookup(object_name, topology):
-    """The binding of `object_name` if one exists for exactly this topology."""
-    return _bindings.get((object_name, topology))
+def _key(obj):
+    # session_uid survives renames, so a binding follows its object and never
+    # passes to another object given its old name.
+    return obj.session_uid
 
 
-def lookup_name(object_name):
-    """The binding of `object_name` whatever its topology, or None."""
-    return next((b for (name, _), b in _bindings.items() if name == object_name), None)
+def lookup(obj, topology):
+    """The binding of `obj` if one exists for exactly this topology."""
+    binding = _bindings.get(_key(obj))
+    return binding if binding is not None and binding.topology == topology else None
 
 
-def store(object_name, binding):
-    """Keep `binding` as the only one for `object_name`."""
-    forget(object_name)
-    _bindings[(object_name, binding.topology)] = binding
+def lookup_any(obj):
+    """The binding of `obj` whatever its topology, or None."""
+    return _bindings.get(_key(obj))
 
 
-def forget(object_name):
-    """Drop every binding of `object_name`."""
-    for key in [key for key in _bindings if key[0] == object_name]:
-        del _bindings[key]
+def store(obj, binding):
+    """Keep `binding` as the only one for `obj`."""
+    _bindings[_key(obj)] = binding
+
+
+def forget(obj):
+    """Drop `obj`'s binding."""
+    _bindings.pop(_key(obj), None)
 
 
 def clear():
@@ -170,4 +176,4 @@ def clear():
 
 def bound_names():
     """Names of the objects that have a binding in this session."""
-    return {name for name, _ in _bindings}
+    return {obj.name for obj in bpy.data.objects if _key(obj) in _bindings}

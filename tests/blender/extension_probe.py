@@ -84,7 +84,7 @@ def main():
     empty.location.z += 0.5
     bpy.context.view_layer.update()
     moved = mesh_io.read_positions(obj.data)
-    binding = session.lookup(obj.name, mesh_io.topology_signature(obj.data))
+    binding = session.lookup(obj, mesh_io.topology_signature(obj.data))
     report["live"] = {
         "backend": binding.deformer.stats.backend,
         "tip_dz": float((moved[tip, 2] - rest[tip, 2]).mean()),

@@ -46,7 +46,7 @@ def every_solve_is_slow(monkeypatch):
 
 
 def deform_calls(obj):
-    binding = session.lookup(obj.name, mesh_io.topology_signature(obj.data))
+    binding = session.lookup(obj, mesh_io.topology_signature(obj.data))
     return binding.deformer.stats.deform_calls
 
 

@@ -77,7 +77,7 @@ def test_a_live_solve_the_engine_refuses_writes_nothing_and_says_why(bound_moved
 
     obj, empty = bound_moved
     before = positions(obj)
-    deformer = session.lookup_name(obj.name).deformer
+    deformer = session.lookup_any(obj).deformer
 
     def refuse(*_args, **_kwargs):
         raise ValueError("conjugate gradients did not converge in 2000 iterations")
@@ -307,6 +307,8 @@ def test_unbind_after_a_topology_change_warns_and_keeps_the_mesh(bound_moved, ca
 
     assert bpy.ops.laplace.unbind() == {"FINISHED"}
 
-    assert "Warning: the vertices or faces of 'Strip' changed since bind" in capfd.readouterr().out
+    assert "Warning: the vertices, faces or positions of 'Strip' were edited since bind" in (
+        capfd.readouterr().out
+    )
     np.testing.assert_array_equal(positions(obj), before)
     assert not obj.laplace_deform.is_bound and ".laplace_rest" not in obj.data.attributes

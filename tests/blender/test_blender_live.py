@@ -92,7 +92,7 @@ def test_updates_without_motion_do_not_solve(bound_strip):
 def _deform_calls(obj):
     from laplace_addon.blender import session
 
-    binding = session.lookup(obj.name, mesh_io.topology_signature(obj.data))
+    binding = session.lookup(obj, mesh_io.topology_signature(obj.data))
     return binding.deformer.stats.deform_calls
 
 
@@ -269,7 +269,7 @@ def test_changing_the_method_while_bound_applies_at_the_next_update(bound_strip)
 
     from laplace_addon.blender import session
 
-    binding = session.lookup(obj.name, mesh_io.topology_signature(obj.data))
+    binding = session.lookup(obj, mesh_io.topology_signature(obj.data))
     assert binding.deformer.method == "naive"
     with_naive = mesh_io.read_positions(obj.data)
     assert np.abs(with_naive - with_arap).max() > 0.05
@@ -358,7 +358,7 @@ def test_linear_methods_follow_the_empty_through_precomputed_responses(addon, me
     empty = set_up_handles(obj, method=method)
     activate(obj)
     assert bpy.ops.laplace.bind() == {"FINISHED"}
-    deformer = session.lookup_name(obj.name).deformer
+    deformer = session.lookup_any(obj).deformer
     assert deformer.stats.affine_responses > 0
     empty.rotation_euler = Euler((0.3, 0.0, 0.4))
     empty.location.z += 0.5

@@ -94,7 +94,7 @@ def test_enabled_addon_preferences_choose_the_solver(empty_scene):
 
         from laplace_addon.blender import session
 
-        binding = session.lookup(obj.name, mesh_io.topology_signature(obj.data))
+        binding = session.lookup(obj, mesh_io.topology_signature(obj.data))
         assert binding.deformer.stats.backend == "superlu"
 
         # The LSE solver preference reaches the next bind of an lse object.
@@ -102,7 +102,7 @@ def test_enabled_addon_preferences_choose_the_solver(empty_scene):
         assert preferences.current().lse_solver == "iterative"
         obj.laplace_deform.method = "lse"
         assert bpy.ops.laplace.bind() == {"FINISHED"}
-        binding = session.lookup(obj.name, mesh_io.topology_signature(obj.data))
+        binding = session.lookup(obj, mesh_io.topology_signature(obj.data))
         assert binding.deformer.stats.lse_solver == "iterative"
     finally:
         addon_utils.disable("laplace_addon", default_set=True)
