@@ -150,9 +150,10 @@ def compare(name, problem, quick=False):
     project = []
     handle_targets = targets[np.searchsorted(constrained, handles)]
     for count in counts:
+        # libigl's energy, negative weights included, so that both minimize the same.
         deformer = LaplacianDeformer(
             vertices, triangles, anchors, handles, method="arap",
-            max_iterations=count, tolerance=0.0,
+            max_iterations=count, tolerance=0.0, keep_negative_weights=True,
         )  # fmt: skip
         project.append(measure(deformer.deform(handle_targets, warm_start=False)))
 

@@ -97,6 +97,7 @@ class DeformPlan:
     tolerance: float
     scale_correction: bool
     lse_solver: str
+    keep_negative_weights: bool
     json: bool
     progress: bool | None  # None: when stderr is a terminal
     y_up: bool = False  # mesh files are Y-up: convert where they meet a .blend
@@ -113,6 +114,7 @@ class DeformPlan:
             "tolerance": self.tolerance,
             "scale_correction": self.scale_correction,
             "lse_solver": self.lse_solver,
+            "keep_negative_weights": self.keep_negative_weights,
         }
 
 
@@ -291,6 +293,12 @@ def build_parser():
         "(iterative: less memory and a faster bind on large meshes); auto: iterative from "
         "20k unknown vertices",
     )
+    solver.add_argument(
+        "--keep-negative-weights",
+        action="store_true",
+        help="arap: keep obtuse angles' negative cotangent weights, as libigl does, instead of "
+        "raising them to zero (with them a small move can let the mesh slide from rest)",
+    )
 
     report = deform.add_argument_group("output")
     report.add_argument("--json", action="store_true", help="one JSON object per input on stdout")
@@ -355,6 +363,7 @@ def parse(argv):
         tolerance=arguments.tolerance,
         scale_correction=arguments.scale_correction,
         lse_solver=arguments.lse_solver,
+        keep_negative_weights=arguments.keep_negative_weights,
         json=arguments.json,
         progress=arguments.progress,
         y_up=arguments.y_up,

@@ -29,14 +29,19 @@ cell, the layout the local step streams over (rotations.py): A's rows 3a…3a+2
 are one sparse product with the column v'_a, q's column a one with R's rows
 3a…3a+2, so neither is ever transposed or copied into (cells, 3, 3) form.
 
-Negative cotangent weights (obtuse angles) are kept, as libigl keeps them,
-except where they would make a cell's rest covariance A_i = Σ_j w_ij e_ij e_ijᵀ
-indefinite: such a cell prefers a turned rotation even at rest, so the rest
-shape would not be a fixed point and an untouched mesh would drift.
-``rest_stable_weights`` raises those few weights to zero (which only adds
-positive semidefinite terms to L). Meshes whose cells are all semidefinite at
-rest keep their weights exactly (the Botsch–Sorkine cactus and cylinder; the
-bar changes 8 of its 18,189, and its results stay within 1e-5 of libigl's).
+Negative cotangent weights (obtuse angles) make E indefinite in the edges:
+E can fall below its rest value 0, the rest shape is then a saddle, and an
+iteration started near it slides away to a distorted minimum. The deformer
+therefore raises every negative weight to zero by default (E ≥ 0, the rest
+shape its minimum). For comparisons with libigl, which keeps them, it can keep
+them too (``keep_negative_weights``), except where they would make a cell's
+rest covariance A_i = Σ_j w_ij e_ij e_ijᵀ indefinite: such a cell prefers a
+turned rotation even at rest, so the rest shape would not even be a fixed
+point and an untouched mesh would drift. ``rest_stable_weights`` raises those
+few weights to zero (which only adds positive semidefinite terms to L).
+Meshes whose cells are all semidefinite at rest keep their weights exactly
+(the Botsch–Sorkine cactus and cylinder; the bar changes 8 of its 18,189, and
+its results stay within 1e-5 of libigl's).
 
 Only the cells that can change are evaluated: those of the *active* vertices,
 the unknowns and their neighbours. A cell still sums over all of its edges,

@@ -365,6 +365,15 @@ class LaplacianDeformer:
         shape with the handles moved, as libigl and CGAL start)
     lbfgs_memory : ``arap`` only, L-BFGS acceleration of the local/global
         iteration with this many past steps; 0 runs plain local/global iterations
+    keep_negative_weights : ``arap`` with cotangent weights only. False (the
+        default) raises every negative weight (an obtuse angle's) to zero, so
+        that E ≥ 0 with the rest shape its minimum: with negative weights E
+        can fall below zero, the rest shape is a saddle, and a small handle
+        motion lets the mesh slide away from it (measured, a move of 0.1% of
+        the diagonal moves the Stanford bunny 3.6× and the camel head 14× as
+        far within 10 iterations, to negative energies). True keeps them as
+        libigl does, except where they make a rest cell indefinite (arap.py):
+        the same energy as libigl's, for comparing with it
     affine_groups : optional (len(handles),) int ≥ 0, the group of each handle
         vertex when the handles move as groups of affine maps (``deform_affine``);
         ``naive`` and ``lse`` then precompute their responses to those maps
@@ -405,6 +414,7 @@ class LaplacianDeformer:
         lbfgs_memory=5,
         affine_groups=None,
         lse_solver="auto",
+        keep_negative_weights=False,
     ):
         start = time.perf_counter()
         self.rest = validation.as_vertices(vertices)
@@ -444,6 +454,7 @@ class LaplacianDeformer:
         if int(lbfgs_memory) != lbfgs_memory or lbfgs_memory < 0:
             raise ValueError(f"lbfgs_memory must be a whole number ≥ 0, got {lbfgs_memory}")
         self.lbfgs_memory = int(lbfgs_memory)
+        self.keep_negative_weights = bool(keep_negative_weights)
         self.backend = resolve_backend(backend)
         self.lse_solver = validation.choice(lse_solver, "lse_solver", LSE_SOLVERS)
 
@@ -638,8 +649,10 @@ class LaplacianDeformer:
                 self._lse = self._system(3, rows_operator=rows_operator)
         elif self.method == "arap":
             weights = self.edge_weights
-            if self.weights == "cotangent":
+            if self.weights == "cotangent" and self.keep_negative_weights:
                 weights = rest_stable_weights(self.rest, self.edges, weights)
+            elif self.weights == "cotangent":
+                weights = np.maximum(weights, 0.0)
             self.stats.clamped_weights = int((weights != self.edge_weights).sum())
             laplacian = laplacian_from_edges(self.edges, weights, len(self.rest))
             self._arap_terms = ArapTerms(self.rest, self.edges, weights, near_unknown, self.unknown)

@@ -40,7 +40,7 @@ def test_engine_options_pass_through():
         ["deform", "a.ply", "-o", "b.stl", "--handle", "h", "--translate", "0", "0", "1",
          "--method", "lse", "--weights", "uniform", "--soft-weight", "10", "--iterations", "3",
          "--tolerance", "0", "--backend", "superlu", "--no-scale-correction",
-         "--lse-solver", "iterative"]
+         "--lse-solver", "iterative", "--keep-negative-weights"]
     )  # fmt: skip
     assert plan.engine_options() == {
         "method": "lse",
@@ -52,6 +52,7 @@ def test_engine_options_pass_through():
         "tolerance": 0.0,
         "scale_correction": False,
         "lse_solver": "iterative",
+        "keep_negative_weights": True,
     }
 
 

@@ -306,6 +306,7 @@ def test_arap_agrees_with_libigl_on_the_botsch_sorkine_cases(name, monkeypatch):
         tolerance=0,
         initial_guess="rest",
         lbfgs_memory=0,
+        keep_negative_weights=True,
     )
     ours = deformer.deform(targets, warm_start=False)
     assert deformer.stats.iterations == iterations
@@ -336,7 +337,14 @@ def test_arap_error_after_k_iterations_is_no_worse_than_libigls(name):
     for iterations in (1, 5, 20):
         theirs = libigl_arap(vertices, faces, constrained, expected[constrained], iterations)
         ours = LaplacianDeformer(
-            vertices, faces, [], constrained, method="arap", max_iterations=iterations, tolerance=0
+            vertices,
+            faces,
+            [],
+            constrained,
+            method="arap",
+            max_iterations=iterations,
+            tolerance=0,
+            keep_negative_weights=True,
         ).deform(expected[constrained], warm_start=False)
         their_error = abs(theirs - expected).max()
         our_error = abs(ours - expected).max()
@@ -385,10 +393,10 @@ def test_arap_keeps_real_meshes_with_obtuse_triangles_at_rest(name):
     # These meshes have cells whose rest covariance is indefinite with the raw
     # cotangent weights; without rest-stable weights ARAP drifts from rest.
     vertices, faces = read_shared_mesh(name)
-    height = vertices[:, 1]
-    low, high = np.quantile(height, [0.1, 0.9])
-    anchors, handles = np.flatnonzero(height < low), np.flatnonzero(height > high)
-    deformer = LaplacianDeformer(vertices, faces, anchors, handles, method="arap")
+    anchors, handles = obtuse_mesh_constraints(vertices)
+    deformer = LaplacianDeformer(
+        vertices, faces, anchors, handles, method="arap", keep_negative_weights=True
+    )
     assert deformer.stats.clamped_weights > 0
     lifted = deformer.deform(vertices[handles] + [0.0, 0.05 * diagonal(vertices), 0.0])
     assert abs(lifted - vertices).max() > 0.01 * diagonal(vertices)
@@ -397,3 +405,26 @@ def test_arap_keeps_real_meshes_with_obtuse_triangles_at_rest(name):
     assert abs(nudged - vertices).max() <= 1e-7 * diagonal(vertices)
     # Handles back at rest after a drag: exactly the rest shape, warm start or not.
     np.testing.assert_array_equal(deformer.deform(vertices[handles]), vertices)
+
+
+def obtuse_mesh_constraints(vertices):
+    height = vertices[:, 1]
+    low, high = np.quantile(height, [0.1, 0.9])
+    return np.flatnonzero(height < low), np.flatnonzero(height > high)
+
+
+@pytest.mark.parametrize("name", ["libigl_bunny.off", "libigl_camelhead.off"])
+def test_arap_does_not_slide_away_from_rest_on_meshes_with_obtuse_triangles(name):
+    # With negative weights the rest shape is a saddle of the ARAP energy: a small
+    # move of the handles let the bunny slide 3.6x and the camel head 14x as far.
+    vertices, faces = read_shared_mesh(name)
+    anchors, handles = obtuse_mesh_constraints(vertices)
+    move = 1e-3 * diagonal(vertices)
+    targets = vertices[handles] + [0.0, 0.0, move]
+    deformer = LaplacianDeformer(vertices, faces, anchors, handles, method="arap")
+    assert deformer.stats.clamped_weights == (deformer.edge_weights < 0).sum() > 0
+
+    moved = deformer.deform(targets, warm_start=False)
+
+    assert abs(moved - vertices).max() <= 1.05 * move
+    assert deformer.stats.energy >= 0.0
