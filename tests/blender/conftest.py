@@ -31,6 +31,16 @@ def addon(empty_scene):
     laplace_addon.unregister()
 
 
+@pytest.fixture
+def bound_strip(addon):
+    """``make_strip`` with ``set_up_handles`` (arap), bound; returns (object, Empty)."""
+    obj = make_strip()
+    empty = set_up_handles(obj)
+    activate(obj)
+    assert bpy.ops.laplace.bind() == {"FINISHED"}
+    return obj, empty
+
+
 def make_strip(name="Strip", length=4.0, segments=24, width=2):
     """A subdivided box (length along x) with groups "fixed" (x at min) and "tip" (x at max).
 

@@ -21,11 +21,9 @@ def update():
 
 
 @pytest.fixture
-def bound(addon):
-    obj = make_strip()
-    empty = set_up_handles(obj)
-    activate(obj)
-    assert bpy.ops.laplace.bind() == {"FINISHED"}
+def bound(bound_strip):
+    """Bound, and the Empty moved once so that the mesh is deformed."""
+    obj, empty = bound_strip
     empty.location.z += 0.5
     update()
     return obj, empty

@@ -10,15 +10,6 @@ from laplace_addon.blender import mesh_io
 from .conftest import activate, make_strip, set_up_handles
 
 
-@pytest.fixture
-def bound_strip(addon):
-    obj = make_strip()
-    empty = set_up_handles(obj)
-    activate(obj)
-    assert bpy.ops.laplace.bind() == {"FINISHED"}
-    return obj, empty
-
-
 def groups(obj):
     return mesh_io.vertex_group_indices(obj, "fixed"), mesh_io.vertex_group_indices(obj, "tip")
 
