@@ -69,12 +69,18 @@ def positions_signature(positions):
     hash of the same bytes (it runs on every live write). It detects edits;
     it is not meant to withstand deliberate collisions.
     """
-    words = np.ascontiguousarray(positions, dtype=np.float32).ravel()
-    if words.size % 2:
-        words = np.append(words, np.float32(0.0))
-    words = words.view(np.uint64)
-    total = int(words @ _signature_multipliers(words.size)) if words.size else 0
-    return f"{len(words)}w-{total:016x}"
+    values = np.ascontiguousarray(positions, dtype=np.float32).ravel()
+    # Pairs of float32 as one 64-bit word; an odd last value is its own word,
+    # added without copying the rest to pad it.
+    pairs = values[: values.size - values.size % 2].view(np.uint64)
+    multipliers = _signature_multipliers(pairs.size + values.size % 2)
+    # One-element arrays, not numpy scalars: array arithmetic wraps modulo 2⁶⁴ silently.
+    total = np.zeros(1, dtype=np.uint64)
+    if pairs.size:
+        total += pairs @ multipliers[: pairs.size]
+    if values.size % 2:
+        total += values[-1:].view(np.uint32).astype(np.uint64) * multipliers[-1:]
+    return f"{values.size}f-{int(total[0]):016x}"
 
 
 def loop_triangles(mesh):

@@ -767,8 +767,9 @@ class LaplacianDeformer:
         moved = targets - self.rest[self.handles]
         if not moved.any():
             # With the handles at rest the rest shape is every method's solution (for
-            # ARAP the fixed point its rest-stable weights guarantee): return it
-            # exactly, not an iterate converging to it from where the last drag left.
+            # ARAP the minimum its clamped weights, or the fixed point its rest-stable
+            # ones, make it): return it exactly, not an iterate converging to it from
+            # where the last drag left.
             self._previous = None
             self.stats.energy = 0.0
         elif len(self.unknown) and self.method == "arap":

@@ -129,3 +129,16 @@ def test_topology_signature_and_positions_read_the_same_in_edit_mode(grid):
     assert ".corner_vert" not in grid.data.attributes  # the fallback path is the one tested
     assert mesh_io.topology_signature(grid.data) == signature
     np.testing.assert_array_equal(mesh_io.read_positions(grid.data), positions)
+
+
+@pytest.mark.parametrize("count", [0, 1, 2, 7, 3000])
+def test_positions_signature_changes_with_any_one_coordinate(count):
+    values = np.random.default_rng(count).random(count).astype(np.float32)
+    signature = mesh_io.positions_signature(values)
+    # The float64 the engine hands over signs as the float32 Blender stores.
+    assert mesh_io.positions_signature(values.astype(np.float64)) == signature
+    for index in range(count):
+        changed = values.copy()
+        changed[index] = np.nextafter(changed[index], np.float32(2.0))
+        assert mesh_io.positions_signature(changed) != signature
+    assert mesh_io.positions_signature(np.zeros(count + 1, np.float32)) != signature
