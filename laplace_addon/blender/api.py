@@ -181,7 +181,15 @@ def as_matrix(value, what):
 
 
 def solver_options(
-    method, weights, constraints, soft_weight, iterations, tolerance, backend, lse_solver
+    method,
+    weights,
+    constraints,
+    soft_weight,
+    iterations,
+    tolerance,
+    keep_negative_weights,
+    backend,
+    lse_solver,
 ):
     """``LaplacianDeformer`` keyword arguments; a `backend` or `lse_solver` of None
     means the preferences'."""
@@ -193,6 +201,7 @@ def solver_options(
         "soft_weight": soft_weight,
         "max_iterations": iterations,
         "tolerance": tolerance,
+        "keep_negative_weights": keep_negative_weights,
         "backend": settings.backend if backend is None else backend,
         "lse_solver": settings.lse_solver if lse_solver is None else lse_solver,
     }
@@ -224,6 +233,7 @@ def deform_object(
     soft_weight=1.0,
     iterations=10,
     tolerance=1e-4,
+    keep_negative_weights=False,
     backend=None,
     lse_solver=None,
 ):
@@ -241,6 +251,8 @@ def deform_object(
     weights : "cotangent" | "uniform"
     constraints : "hard" | "soft", with `soft_weight` the penalty weight
     iterations, tolerance : ARAP's iteration cap and relative energy tolerance
+    keep_negative_weights : ARAP with cotangent weights: keep the negative
+        weights of obtuse triangles as libigl does instead of raising them to zero
     backend : "auto" | "cholmod" | "superlu", or None for the add-on preferences
     lse_solver : "auto" | "direct" | "iterative" (``lse`` only), or None for the
         add-on preferences
@@ -276,7 +288,15 @@ def deform_object(
     if len(triangles) == 0:
         raise DeformError(f"'{obj.name}' has no faces to deform")
     options = solver_options(
-        method, weights, constraints, soft_weight, iterations, tolerance, backend, lse_solver
+        method,
+        weights,
+        constraints,
+        soft_weight,
+        iterations,
+        tolerance,
+        keep_negative_weights,
+        backend,
+        lse_solver,
     )
     start = time.perf_counter()
     try:

@@ -153,6 +153,7 @@ def solver_settings(settings):
         settings.soft_weight,
         settings.iterations,
         settings.tolerance,
+        settings.keep_negative_weights,
         None,
         None,
     )
@@ -257,8 +258,8 @@ def current_binding(obj):
 
     Rebuilt from the file when there is none (after loading or undo) or when
     the solver settings (method, weights, constraints, iterations, tolerance,
-    backend, lse solver) changed since it was built: those apply at the next update,
-    while groups and handles need Bind again.
+    negative weights, backend, lse solver) changed since it was built: those apply
+    at the next update, while groups and handles need Bind again.
     """
     binding = session.lookup(obj, current_topology(obj))
     if binding is None or binding.options != solver_settings(obj.laplace_deform):

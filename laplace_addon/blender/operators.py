@@ -177,6 +177,7 @@ class LAPLACE_OT_deform(_ObjectOperator, bpy.types.Operator):
             soft_weight=settings.soft_weight,
             iterations=settings.iterations,
             tolerance=settings.tolerance,
+            keep_negative_weights=settings.keep_negative_weights,
         )
         settings.bind_seconds = info["bind_seconds"]
         settings.solve_seconds = info["solve_seconds"]

@@ -58,6 +58,7 @@ class LAPLACE_PT_deform(bpy.types.Panel):
         if settings.method == "arap":
             column.prop(settings, "iterations")
             column.prop(settings, "tolerance")
+            column.prop(settings, "keep_negative_weights")
         column.prop(settings, "live")
 
         row = layout.row(align=True)

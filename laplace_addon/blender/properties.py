@@ -2,9 +2,10 @@
 
 The names are the public scripting surface (``anchor_group``, ``roi_group``,
 ``handles`` with ``vertex_group`` and ``empty``, ``method``, ``weights``,
-``constraints``, ``soft_weight``, ``iterations``, ``tolerance``, ``live``). The
-rest is state written by the operators: whether the object is bound, each
-handle's reference transform, and the numbers the panel shows.
+``constraints``, ``soft_weight``, ``iterations``, ``tolerance``,
+``keep_negative_weights``, ``live``). The rest is state written by the
+operators: whether the object is bound, each handle's reference transform, and
+the numbers the panel shows.
 
 Handle matrices are stored as 16 floats in row-major order, in the mesh
 object's local space (``mesh.matrix_world⁻¹ · empty.matrix_world``). All zeros
@@ -111,6 +112,16 @@ class LaplaceDeformSettings(bpy.types.PropertyGroup):
         default=1e-4,
         min=0.0,
         precision=6,
+    )
+    keep_negative_weights: bpy.props.BoolProperty(
+        name="Keep Negative Weights",
+        description=(
+            "ARAP with cotangent weights. Off: the negative weights of obtuse triangles are "
+            "raised to zero, so the rest shape is the energy's minimum and small handle moves "
+            "stay small. On: libigl's signed weights are kept, for comparing with it; a small "
+            "move can then let the mesh slide away from its rest shape"
+        ),
+        default=False,
     )
     live: bpy.props.BoolProperty(
         name="Live",

@@ -268,6 +268,18 @@ def test_changing_the_method_while_bound_applies_at_the_next_update(bound_strip)
     np.testing.assert_allclose(with_naive[tip], with_arap[tip], atol=1e-5)  # same handle targets
 
 
+def test_changing_keep_negative_weights_while_bound_applies_at_the_next_update(bound_strip):
+    from laplace_addon.blender import session
+
+    obj, _ = bound_strip
+    assert not session.lookup_any(obj).deformer.keep_negative_weights
+
+    obj.laplace_deform.keep_negative_weights = True
+    bpy.context.scene.frame_set(bpy.context.scene.frame_current)
+
+    assert session.lookup_any(obj).deformer.keep_negative_weights
+
+
 def test_region_of_interest_limits_the_live_solve(addon):
     obj = make_strip()
     empty = set_up_handles(obj)

@@ -91,6 +91,37 @@ def test_bind_then_unbind_restores_rest_and_frees_the_cache(addon):
     np.testing.assert_array_equal(mesh_io.read_positions(obj.data), rest.astype(np.float32))
 
 
+def make_sheared_strip(name="Strip"):
+    """``make_strip`` sheared along x: parallelogram faces, whose triangles have obtuse
+    angles and so negative cotangent weights."""
+    obj = make_strip(name)
+    positions = mesh_io.read_positions(obj.data)
+    positions[:, 0] += 0.6 * positions[:, 1]
+    mesh_io.write_positions(obj.data, positions)
+    return obj
+
+
+def test_keep_negative_weights_reaches_the_engine_at_bind(addon):
+    obj = make_sheared_strip()
+    empty = set_up_handles(obj)
+    activate(obj)
+    lifted = {}
+    for keep in (False, True):
+        obj.laplace_deform.keep_negative_weights = keep
+        assert bpy.ops.laplace.bind() == {"FINISHED"}
+        bound = session.lookup_any(obj)
+        assert bound.options["keep_negative_weights"] is keep
+        assert bound.deformer.keep_negative_weights is keep
+        empty.location.z += 0.5
+        bpy.context.view_layer.update()
+        lifted[keep] = mesh_io.read_positions(obj.data)
+        assert bpy.ops.laplace.reset() == {"FINISHED"}
+        assert bpy.ops.laplace.unbind() == {"FINISHED"}
+    # Off, every negative weight is raised to zero; on, only those that would make a
+    # rest cell indefinite are, so the two energies and their minimizers differ.
+    assert abs(lifted[True] - lifted[False]).max() > 0.05
+
+
 def test_reset_returns_mesh_and_empties_to_bind_and_stays_there(addon):
     obj = make_strip()
     empty = set_up_handles(obj)
@@ -171,6 +202,27 @@ def test_deform_operator_and_deform_object_give_the_same_mesh(addon, method):
     tip = mesh_io.vertex_group_indices(by_api, "tip")
     np.testing.assert_allclose(deformed[tip, 2] - rest_z(by_api)[tip], 1.0, atol=1e-5)
     assert info["method"] == method
+
+
+def test_deform_operator_passes_keep_negative_weights_to_deform_object(addon):
+    lift = Matrix.Translation((0.0, 0.0, 0.5))
+    by_api = make_sheared_strip("ByApi")
+    set_up_handles(by_api)
+    by_operator = make_sheared_strip("ByOperator")
+    empty = set_up_handles(by_operator)
+    by_operator.laplace_deform.keep_negative_weights = True
+    activate(by_operator)
+    empty.matrix_world = lift @ empty.matrix_world
+    bpy.context.view_layer.update()
+
+    assert bpy.ops.laplace.deform() == {"FINISHED"}
+    laplace_addon.deform_object(by_api, handles={"tip": lift}, keep_negative_weights=True)
+    kept = mesh_io.read_positions(by_api.data)
+    laplace_addon.deform_object(by_api, handles={"tip": lift})
+    clamped = mesh_io.read_positions(by_api.data)
+
+    np.testing.assert_allclose(mesh_io.read_positions(by_operator.data), kept, atol=1e-6)
+    assert abs(kept - clamped).max() > 0.05
 
 
 def test_operators_poll_false_without_an_active_mesh(addon):

@@ -184,6 +184,21 @@ def test_panel_draws_existing_properties_and_operators(addon, bound):
     assert {"anchor_group", "roi_group", "method", "live", "vertex_group", "empty"} <= drawn
 
 
+@pytest.mark.parametrize("method", ["naive", "lse", "arap"])
+def test_panel_shows_the_arap_settings_for_arap_only(addon, method):
+    obj = make_strip()
+    set_up_handles(obj, method=method)
+    activate(obj)
+    calls = []
+    panel = type("PanelStandIn", (), {"layout": RecordingLayout(calls)})()
+
+    bpy.types.LAPLACE_PT_deform.draw(panel, bpy.context)
+
+    drawn = {args[1] for kind, args, _ in calls if kind == "prop"}
+    arap_settings = {"iterations", "tolerance", "keep_negative_weights"}
+    assert drawn & arap_settings == (arap_settings if method == "arap" else set())
+
+
 def test_root_shim_exposes_register_only_when_imported_as_a_package():
     import importlib.util
 
