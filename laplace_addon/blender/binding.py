@@ -69,9 +69,14 @@ def local_matrix(obj, empty, depsgraph=None):
 
 def record_reference(obj, handle):
     """Take the handle's Empty pose now as the one that stands for the rest shape."""
-    matrix = local_matrix(obj, handle.empty).ravel()
-    handle.bind_matrix = matrix
-    handle.solved_matrix = matrix
+    _set_reference(handle, local_matrix(obj, handle.empty))
+
+
+def _set_reference(handle, pose):
+    """Keep `pose`, the Empty's local matrix, as the one that stands for the rest shape."""
+    values = pose.ravel()
+    handle.bind_matrix = values
+    handle.solved_matrix = values
 
 
 def check_handles(obj):
@@ -177,9 +182,10 @@ def bind(obj, progress=None):
     check_writable(obj)
     check_handles(obj)
     settings = obj.laplace_deform
-    for handle in settings.handles:
+    reference_poses = [local_matrix(obj, handle.empty) for handle in settings.handles]
+    for handle, pose in zip(settings.handles, reference_poses, strict=True):
         # A reference pose that cannot be inverted would fail every later move.
-        inverse(local_matrix(obj, handle.empty), f"'{handle.empty.name}'")
+        inverse(pose, f"'{handle.empty.name}'")
     rest = rest_positions(obj)
     report(0.1)
     roles, overlap = selection_roles(
@@ -206,8 +212,8 @@ def bind(obj, progress=None):
         if not has_stored_rest(obj):
             store_rest(obj, rest)
         mesh_io.write_point_ints(obj.data, ROLE_ATTRIBUTE, roles)
-        for handle in settings.handles:
-            record_reference(obj, handle)
+        for handle, pose in zip(settings.handles, reference_poses, strict=True):
+            _set_reference(handle, pose)
             handle.bound_group = handle.vertex_group
         write_deformed(obj, rest)
         session.store(obj, binding)

@@ -6,7 +6,7 @@ import pytest
 from mathutils import Matrix
 
 import laplace_addon
-from laplace_addon.blender import mesh_io, session
+from laplace_addon.blender import binding, mesh_io, session
 
 from .conftest import activate, make_strip, set_up_handles
 
@@ -89,6 +89,30 @@ def test_bind_then_unbind_restores_rest_and_frees_the_cache(addon):
     empty.location.z += 1.0
     bpy.context.view_layer.update()
     np.testing.assert_array_equal(mesh_io.read_positions(obj.data), rest.astype(np.float32))
+
+
+def test_bind_takes_each_empty_pose_once(addon, monkeypatch):
+    obj = make_strip()
+    empty = set_up_handles(obj)
+    activate(obj)
+    posed = []
+    take_pose = binding.local_matrix
+
+    def counted_pose(mesh_object, handle_object, depsgraph=None):
+        posed.append(handle_object.name)
+        return take_pose(mesh_object, handle_object, depsgraph)
+
+    monkeypatch.setattr(binding, "local_matrix", counted_pose)
+
+    binding.bind(obj)
+
+    # The pose that was checked for a zero scale is the one recorded.
+    assert posed == [empty.name]
+    np.testing.assert_allclose(
+        binding.matrix_from_row_major(obj.laplace_deform.handles[0].bind_matrix),
+        take_pose(obj, empty),
+        atol=1e-6,
+    )
 
 
 def make_sheared_strip(name="Strip"):
