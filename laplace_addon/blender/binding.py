@@ -229,20 +229,27 @@ def bind(obj, progress=None):
 
 
 def rebind_from_file(obj):
-    """The binding rebuilt from the rest shape and roles stored on the mesh."""
+    """The binding rebuilt from the rest shape and roles stored on the mesh.
+
+    Raises ``DeformError`` unless the mesh still has the rest shape's topology
+    and the positions Laplace last wrote, checked now whatever was trusted.
+    """
     settings = obj.laplace_deform
     mesh = obj.data
     roles = mesh_io.read_point_ints(mesh, ROLE_ATTRIBUTE)
     if roles is None or not has_stored_rest(obj):
         raise DeformError(f"'{obj.name}' lost its stored binding data: Bind again")
     rest = rest_positions(obj)
+    # rest_positions has just verified what current_topology would, so its result is
+    # trusted as is: verifying again would hash the faces and sign the positions twice.
+    topology = mesh[REST_TOPOLOGY_KEY]
+    session.trust_topology(mesh.name, mesh_io.element_counts(mesh), topology)
     handle_count = int(roles.max()) - ROLE_FIRST_HANDLE + 1
     if handle_count != len(settings.handles):
         raise DeformError(
             f"'{obj.name}' was bound with {max(handle_count, 0)} handle(s) and now has "
             f"{len(settings.handles)}: Bind again"
         )
-    topology = current_topology(obj)
     try:
         binding = session.Binding.build(
             rest,
@@ -267,8 +274,14 @@ def current_binding(obj):
     negative weights, backend, lse solver) changed since it was built: those apply
     at the next update, while groups and handles need Bind again.
     """
-    binding = session.lookup(obj, current_topology(obj))
-    if binding is None or binding.options != solver_settings(obj.laplace_deform):
+    binding = session.lookup_any(obj)
+    # A rebuild verifies the topology and positions itself, so they are checked here
+    # only to keep a binding: checking first would read and sign the positions twice.
+    if (
+        binding is None
+        or binding.options != solver_settings(obj.laplace_deform)
+        or binding.topology != current_topology(obj)
+    ):
         binding = rebind_from_file(obj)
     if binding.handle_count != len(obj.laplace_deform.handles):
         raise DeformError(f"the handles of '{obj.name}' changed since it was bound: Bind again")

@@ -7,7 +7,8 @@ import bpy
 import numpy as np
 import pytest
 
-from laplace_addon.blender import mesh_io
+from laplace_addon.blender import binding, mesh_io, session
+from laplace_addon.blender.api import DeformError
 
 from .conftest import activate, make_strip, set_up_handles
 
@@ -105,6 +106,24 @@ def test_apply_scale_after_bind_stops_live_instead_of_shrinking_the_mesh(addon):
 
     assert "were changed outside Laplace" in obj.laplace_deform.status
     np.testing.assert_array_equal(positions(obj), applied)
+
+
+@pytest.mark.parametrize("cause", ["load", "settings change"])
+def test_a_rebind_refuses_positions_changed_behind_laplaces_back(bound, cause):
+    # Written without an update, so no geometry update tells Laplace: with a settings
+    # change the topology is still trusted, and only the rebind's own check sees it.
+    obj, _ = bound
+    edited = positions(obj)
+    edited[:, 2] += 0.1
+    obj.data.attributes["position"].data.foreach_set("vector", edited.astype(np.float32).ravel())
+    if cause == "load":
+        session.clear()  # as loading the file, undo and redo do
+    else:
+        obj.laplace_deform.method = "naive"
+
+    with pytest.raises(DeformError, match="were changed outside Laplace"):
+        binding.current_binding(obj)
+    np.testing.assert_allclose(positions(obj), edited, atol=1e-6)
 
 
 def test_a_live_write_is_not_mistaken_for_an_edit(bound):

@@ -1,5 +1,7 @@
 """Bind, then move, rotate and scale an Empty: the live handler deforms the mesh."""
 
+import collections
+
 import bpy
 import numpy as np
 import pytest
@@ -351,6 +353,46 @@ def test_live_updates_trust_the_topology_until_a_foreign_geometry_change(bound_s
     assert hashed and hashed[0] == obj.data.name  # checked again, so the edit is caught
     assert "changed since its rest shape was stored" in obj.laplace_deform.status
     assert np.array_equal(mesh_io.read_positions(obj.data), before)
+
+
+def count_calls(monkeypatch, module, names):
+    """A Counter of the calls to `module`'s functions `names` from now on."""
+    calls = collections.Counter()
+
+    def counting(name, original):
+        def counted(*args, **kwargs):
+            calls[name] += 1
+            return original(*args, **kwargs)
+
+        return counted
+
+    for name in names:
+        monkeypatch.setattr(module, name, counting(name, getattr(module, name)))
+    return calls
+
+
+@pytest.mark.parametrize("cause", ["load", "settings change"])
+def test_a_rebind_reads_and_signs_the_positions_once(bound_strip, monkeypatch, cause):
+    from laplace_addon.blender import binding, session
+
+    obj, _ = bound_strip
+    bpy.context.view_layer.update()  # bind's write arrives: the topology is no longer trusted
+    if cause == "load":
+        session.clear()  # as loading the file, undo and redo do
+    else:
+        obj.laplace_deform.method = "naive"
+    calls = count_calls(
+        monkeypatch, mesh_io, ["read_positions", "positions_signature", "topology_signature"]
+    )
+
+    rebuilt = binding.current_binding(obj)
+
+    assert calls == {"read_positions": 1, "positions_signature": 1, "topology_signature": 1}
+    assert rebuilt.deformer.method == obj.laplace_deform.method
+    # And the rebuilt binding's topology is trusted: the next update checks nothing again.
+    calls.clear()
+    assert binding.current_binding(obj) is rebuilt
+    assert calls == {}
 
 
 @pytest.mark.parametrize("method", ["naive", "lse"])
