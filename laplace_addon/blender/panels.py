@@ -58,7 +58,10 @@ class LAPLACE_PT_deform(bpy.types.Panel):
         if settings.method == "arap":
             column.prop(settings, "iterations")
             column.prop(settings, "tolerance")
-            column.prop(settings, "keep_negative_weights")
+            # Uniform weights are never negative: shown, but inactive.
+            weights_row = column.row()
+            weights_row.active = settings.weights == "cotangent"
+            weights_row.prop(settings, "keep_negative_weights")
         column.prop(settings, "live")
 
         row = layout.row(align=True)

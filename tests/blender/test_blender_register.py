@@ -114,6 +114,7 @@ class RecordingLayout:
 
     def __init__(self, calls):
         self.calls = calls
+        self.active = True
 
     def _record(self, kind, *args, **kwargs):
         self.calls.append((kind, args, kwargs))
@@ -129,6 +130,8 @@ class RecordingLayout:
         return self._record("box")
 
     def prop(self, data, name, **kwargs):
+        if not self.active:  # greyed out by the draw code
+            self._record("inactive prop", name)
         return self._record("prop", data, name, **kwargs)
 
     def prop_search(self, data, name, search_data, search_name, **kwargs):
@@ -197,6 +200,21 @@ def test_panel_shows_the_arap_settings_for_arap_only(addon, method):
     drawn = {args[1] for kind, args, _ in calls if kind == "prop"}
     arap_settings = {"iterations", "tolerance", "keep_negative_weights"}
     assert drawn & arap_settings == (arap_settings if method == "arap" else set())
+
+
+@pytest.mark.parametrize("weights", ["cotangent", "uniform"])
+def test_keep_negative_weights_is_greyed_out_with_uniform_weights(addon, weights):
+    obj = make_strip()
+    set_up_handles(obj, method="arap")
+    obj.laplace_deform.weights = weights
+    activate(obj)
+    calls = []
+    panel = type("PanelStandIn", (), {"layout": RecordingLayout(calls)})()
+
+    bpy.types.LAPLACE_PT_deform.draw(panel, bpy.context)
+
+    inactive = {args[0] for kind, args, _ in calls if kind == "inactive prop"}
+    assert inactive == ({"keep_negative_weights"} if weights == "uniform" else set())
 
 
 def test_root_shim_exposes_register_only_when_imported_as_a_package():
