@@ -11,8 +11,16 @@
 - ``load_post``, ``undo_post``, ``redo_post``: Python references, pending
   solves and the factorizations may no longer match the data; drop them all.
   The next update that needs one rebinds from what the file stores.
+- Turning Live on tags nothing for the depsgraph, so no handler would run until
+  something else changed: a message-bus subscription to ``live`` catches the
+  object up at once with Empties moved while it was off. (A property update
+  callback would do it more directly, but the bpy 4.2 module crashes at exit
+  when a property holds a Python callback.) Interactive Blender delivers
+  message-bus notifications; a script that turns Live on in the background
+  calls ``on_live_switched`` or lets the next update solve.
 
-All are ``@persistent`` so that loading a file keeps them.
+All are ``@persistent`` so that loading a file keeps them; the subscription,
+which loading a file clears, is made again by ``load_post``.
 """
 
 import bpy
@@ -20,6 +28,10 @@ from bpy.app.handlers import persistent
 
 from . import scheduler, session
 from .guard import handlers_paused, paused
+from .properties import LaplaceDeformSettings
+
+# The message bus identifies a subscription by its owner: any object, kept for the session.
+_SUBSCRIPTION_OWNER = object()
 
 
 def live_objects(scene):
@@ -70,16 +82,42 @@ def on_frame_change(scene, depsgraph):
         update_live_objects(scene, depsgraph, warm_start=False)
 
 
+def on_live_switched():
+    """Catch up every live object with handle Empties that moved while Live was off."""
+    if paused():
+        return
+    with handlers_paused():
+        for obj in bpy.data.objects:
+            if scheduler.is_live(obj):
+                scheduler.update(obj, None)
+
+
+def _subscribe_to_live():
+    bpy.msgbus.clear_by_owner(_SUBSCRIPTION_OWNER)
+    bpy.msgbus.subscribe_rna(
+        key=(LaplaceDeformSettings, "live"),
+        owner=_SUBSCRIPTION_OWNER,
+        args=(),
+        notify=on_live_switched,
+    )
+
+
 @persistent
 def on_data_reloaded(*_args):
     scheduler.reset()
     session.clear()
 
 
+@persistent
+def on_file_loaded(*_args):
+    on_data_reloaded()
+    _subscribe_to_live()
+
+
 _HANDLERS = (
     (bpy.app.handlers.depsgraph_update_post, on_depsgraph_update),
     (bpy.app.handlers.frame_change_post, on_frame_change),
-    (bpy.app.handlers.load_post, on_data_reloaded),
+    (bpy.app.handlers.load_post, on_file_loaded),
     (bpy.app.handlers.undo_post, on_data_reloaded),
     (bpy.app.handlers.redo_post, on_data_reloaded),
 )
@@ -97,11 +135,13 @@ def register():
     unregister()  # never twice, even after an add-on reload
     for handler_list, handler in _HANDLERS:
         handler_list.append(handler)
+    _subscribe_to_live()
 
 
 def unregister():
     for handler_list, handler in _HANDLERS:
         for registered in [item for item in handler_list if _same_handler(item, handler)]:
             handler_list.remove(registered)
+    bpy.msgbus.clear_by_owner(_SUBSCRIPTION_OWNER)
     scheduler.reset()
     session.clear()

@@ -100,6 +100,28 @@ def test_live_off_leaves_the_mesh_alone(bound_strip):
     np.testing.assert_array_equal(mesh_io.read_positions(obj.data), rest)
 
 
+def test_turning_live_back_on_catches_up_with_an_empty_moved_meanwhile(bound_strip):
+    # The change tags nothing for the depsgraph: an update alone does not solve.
+    # Interactive Blender then delivers the message-bus notification, which the
+    # background cannot, so it is called here as Blender would.
+    from laplace_addon.blender import handlers
+
+    obj, empty = bound_strip
+    _, tip = groups(obj)
+    rest = mesh_io.read_positions(obj.data)
+    obj.laplace_deform.live = False
+    empty.location.z += 1.0
+    bpy.context.view_layer.update()
+    obj.laplace_deform.live = True
+    bpy.context.view_layer.update()
+    assert np.array_equal(mesh_io.read_positions(obj.data), rest)
+
+    handlers.on_live_switched()
+
+    lift = mesh_io.read_positions(obj.data)[tip] - rest[tip]
+    np.testing.assert_allclose(lift, np.tile([0.0, 0.0, 1.0], (len(tip), 1)), atol=1e-5)
+
+
 def test_non_identity_mesh_and_empty_transforms(addon):
     obj = make_strip()
     obj.matrix_world = (

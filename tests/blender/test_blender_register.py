@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[2]
 OUR_HANDLERS = {
     "depsgraph_update_post": handlers.on_depsgraph_update,
     "frame_change_post": handlers.on_frame_change,
-    "load_post": handlers.on_data_reloaded,
+    "load_post": handlers.on_file_loaded,
     "undo_post": handlers.on_data_reloaded,
     "redo_post": handlers.on_data_reloaded,
 }
