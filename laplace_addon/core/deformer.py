@@ -145,9 +145,12 @@ class _LinearSystem:
     responses = None
     iterations = 0
 
-    def precompute_responses(self, motion_basis):
-        """Solve once for each column of the (h·dofs, c) handle-displacement basis, as one block."""
-        self.responses = self._solve((self.handle_coupling @ motion_basis).toarray())
+    def precompute_responses(self, motion_basis, initial=None):
+        """Solve once for each column of the (h·dofs, c) handle-displacement basis, as one block.
+
+        `initial`, a (u, c) guess at the responses, is where an iterative solve starts.
+        """
+        self.responses = self._solve((self.handle_coupling @ motion_basis).toarray(), initial)
 
     def solve(self, handle_displacement, extra=None, motion=None, initial=None):
         """d_u for the handle displacement, or for its `motion` coordinates when precomputed.
@@ -286,6 +289,31 @@ def _reduced_blocks(unknown, handles, rows_operator=None, quadratic=None):
         return (unknown_columns.T @ unknown_columns).tocsr(), coupling
     unknown_rows = quadratic.tocsr()[unknown]
     return unknown_rows[:, unknown], -unknown_rows[:, handles]
+
+
+def _per_axis_responses(naive_responses, group_count):
+    """The naive responses laid out as LSE's, each axis moving alone: LSE's CG's first guess.
+
+    LSE is the naive system corrected by the similarity terms, so the naive
+    response to entry (c, b) of a group's map, on axis c only, starts its CG
+    closer than zero does (measured on the tubes: 28 block iterations instead of
+    32 at 10k vertices, 34 at 50k).
+
+    Parameters
+    ----------
+    naive_responses : (u, 4k) float64, column 4g + b (affine.py's scalar layout)
+    group_count : int k
+
+    Returns
+    -------
+    (3u, 12k) float64, row 3i + c and column 12g + 4c + b (affine.py's LSE layout)
+    """
+    unknowns = naive_responses.shape[0]
+    by_entry = naive_responses.reshape(unknowns, group_count, 4)
+    guess = np.zeros((unknowns, 3, group_count, 3, 4))
+    for axis in range(3):
+        guess[:, axis, :, axis, :] = by_entry
+    return guess.reshape(3 * unknowns, 12 * group_count)
 
 
 def _connected_groups(members, edges, vertex_count):
@@ -704,7 +732,10 @@ class LaplacianDeformer:
             self.stats.affine_responses += columns
         if self.method == "lse":
             basis = affine.motion_basis(rest, groups, count, 3)
-            self._lse.precompute_responses(basis)
+            guess = None
+            if self._naive is not None and self.stats.lse_solver == "iterative":
+                guess = _per_axis_responses(self._naive.responses, count)
+            self._lse.precompute_responses(basis, guess)
             if self.stats.lse_solver == "iterative":
                 self.stats.bind_cg_iterations = self._lse.iterations
             if self._naive is not None:

@@ -181,3 +181,25 @@ def test_no_convergence_within_the_cap_raises(grouped_tube, monkeypatch):
     )
     with pytest.raises(ValueError, match="did not converge"):
         solver.deform(targets_of(case))
+
+
+def test_the_naive_responses_lay_out_as_lse_responses_one_axis_at_a_time():
+    naive = np.random.default_rng(0).standard_normal((5, 8))  # 5 unknowns, 2 groups
+    guess = deformer._per_axis_responses(naive, 2)
+    assert guess.shape == (15, 24)
+    for group in range(2):
+        for axis in range(3):
+            for entry in range(4):
+                column = guess[:, 12 * group + 4 * axis + entry]
+                assert np.array_equal(column[axis::3], naive[:, 4 * group + entry])
+                assert not np.delete(column.reshape(5, 3), axis, axis=1).any()
+
+
+def test_the_naive_responses_start_the_bind_closer_than_zero(grouped_tube, monkeypatch):
+    guessed = bind(grouped_tube, "iterative")
+    monkeypatch.setattr(deformer, "_per_axis_responses", lambda responses, count: None)
+    from_zero = bind(grouped_tube, "iterative")
+    assert 0 < guessed.stats.bind_cg_iterations < from_zero.stats.bind_cg_iterations
+    size = diagonal(grouped_tube.vertices)
+    moved, transforms = guessed.deform_affine(grouped_tube.transforms), grouped_tube.transforms
+    assert np.abs(moved - from_zero.deform_affine(transforms)).max() <= AGREEMENT * size
