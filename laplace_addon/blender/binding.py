@@ -94,12 +94,13 @@ def check_handles(obj):
             )
 
 
-def check_bound_groups(obj):
-    """Raise ``DeformError`` unless each handle still names the vertex group it was bound with.
+def check_bound_handles(obj):
+    """Raise ``DeformError`` unless each handle still has the vertex group and Empty of its bind.
 
     The stored roles number the handles in their list order at bind: a handle
     removed, added or pointed at another group would otherwise move the
-    vertices of the handle that held its place.
+    vertices of the handle that held its place. A handle given another Empty
+    would measure that Empty's pose against the reference pose of the first.
     """
     for number, handle in enumerate(obj.laplace_deform.handles, start=1):
         if handle.vertex_group != handle.bound_group:
@@ -108,6 +109,49 @@ def check_bound_groups(obj):
                 f"handle {number} of '{obj.name}' is '{handle.vertex_group}' but was {was} "
                 "at bind: Bind again"
             )
+        # Bindings made before Empties were recorded have none to compare.
+        if handle.bound_empty is not None and handle.empty != handle.bound_empty:
+            raise DeformError(
+                f"handle {number} of '{obj.name}' follows '{handle.empty.name}' but followed "
+                f"'{handle.bound_empty.name}' at bind: Bind again"
+            )
+
+
+def rigid_fit(source, target):
+    """The 4×4 rigid motion x ↦ R x + t that best maps `source` (k, 3) onto `target` (k, 3).
+
+    Least squares over the points [Kabsch 1976]: R is the rotation closest to
+    the cross-covariance of the centred points (its SVD, the reflection turned
+    into a rotation), t matches the centroids. Identity for k = 0; with fewer
+    than three points in general position the rotation is one of the minimizers.
+    """
+    motion = np.eye(4)
+    if len(source) == 0:
+        return motion
+    source_centre, target_centre = source.mean(axis=0), target.mean(axis=0)
+    covariance = (target - target_centre).T @ (source - source_centre)
+    left, _, right = np.linalg.svd(covariance)
+    turn = np.diag([1.0, 1.0, np.sign(np.linalg.det(left @ right)) or 1.0])
+    motion[:3, :3] = left @ turn @ right
+    motion[:3, 3] = target_centre - motion[:3, :3] @ source_centre
+    return motion
+
+
+def _kept_reference(settings, handle):
+    """The reference pose a Bind keeps for `handle`, or None to take the Empty's current one.
+
+    Binding again an object that is bound (to add a handle, or after changing a
+    group) keeps the reference poses of the handles that are unchanged since,
+    so that their Empties' current poses still mean what they meant and the
+    shape does not jump back to rest.
+    """
+    unchanged = (
+        settings.is_bound
+        and handle.vertex_group == handle.bound_group
+        and handle.empty == handle.bound_empty
+        and is_recorded(handle.bind_matrix)
+    )
+    return matrix_from_row_major(handle.bind_matrix) if unchanged else None
 
 
 def handle_deltas(obj, depsgraph=None):
@@ -174,19 +218,39 @@ def _record_stats(settings, binding, bind_seconds=None):
 
 
 def bind(obj, progress=None):
-    """Factor the system for `obj`'s settings, store roles and rest, show the rest shape.
+    """Factor the system for `obj`'s settings, store roles, rest and reference poses.
 
+    A handle unchanged since the previous Bind of a bound object keeps its
+    reference pose (``_kept_reference``). Any other handle's reference is the
+    pose that puts its vertices, by the rigid motion that fits them best, where
+    the mesh shows them now: its Empty's current pose for a mesh at rest, and
+    for one posed (a handle added or regrouped mid-pose) the pose that keeps the
+    shape. The mesh then shows the solution for the Empties' current poses, the
+    rest shape when they are all at their references.
     `progress(fraction)` is called between stages when given. Returns the binding.
     """
     report = progress or (lambda _fraction: None)
     check_writable(obj)
     check_handles(obj)
     settings = obj.laplace_deform
-    reference_poses = [local_matrix(obj, handle.empty) for handle in settings.handles]
-    for handle, pose in zip(settings.handles, reference_poses, strict=True):
-        # A reference pose that cannot be inverted would fail every later move.
-        inverse(pose, f"'{handle.empty.name}'")
     rest = rest_positions(obj)
+    # Only a bound object can show anything but its rest shape.
+    shown = mesh_io.read_positions(obj.data) if settings.is_bound else None
+    current_poses, reference_poses = [], []
+    for handle in settings.handles:
+        current = local_matrix(obj, handle.empty)
+        reference = _kept_reference(settings, handle)
+        if reference is None and shown is None:
+            reference = current
+        elif reference is None:
+            vertices = mesh_io.vertex_group_indices(obj, handle.vertex_group)
+            shown_by = rigid_fit(rest[vertices], shown[vertices])
+            # The Empty's current pose now stands for its vertices where they are shown.
+            reference = np.linalg.inv(shown_by) @ current
+        # A reference pose that cannot be inverted would fail every later move.
+        inverse(reference, f"'{handle.empty.name}'")
+        current_poses.append(current)
+        reference_poses.append(reference)
     report(0.1)
     roles, overlap = selection_roles(
         obj,
@@ -215,6 +279,7 @@ def bind(obj, progress=None):
         for handle, pose in zip(settings.handles, reference_poses, strict=True):
             _set_reference(handle, pose)
             handle.bound_group = handle.vertex_group
+            handle.bound_empty = handle.empty
         write_deformed(obj, rest)
         session.store(obj, binding)
         settings.is_bound = True
@@ -224,6 +289,16 @@ def bind(obj, progress=None):
         settings.last_iterations = 0
         settings.max_residual = 0.0
         settings.status = ""
+    posed = any(
+        not matrices_close(current, reference)
+        for current, reference in zip(current_poses, reference_poses, strict=True)
+    )
+    if posed:
+        try:
+            solve_live(obj)
+        except DeformError as error:  # bound all the same: the status says why it shows rest
+            with handlers_paused():
+                settings.status = str(error)
     report(1.0)
     return binding
 
@@ -293,7 +368,7 @@ def _live_state(obj, depsgraph):
     settings = obj.laplace_deform
     check_writable(obj)
     check_handles(obj)
-    check_bound_groups(obj)
+    check_bound_handles(obj)
     deltas, local_matrices = handle_deltas(obj, depsgraph)
     cached = session.lookup_any(obj)
     if cached is not None and cached.options != solver_settings(settings):

@@ -69,6 +69,12 @@ class LaplaceHandle(bpy.types.PropertyGroup):
         options={"HIDDEN"},
         description="The vertex group this handle had at bind (empty if added since)",
     )
+    bound_empty: bpy.props.PointerProperty(
+        name="Bound Empty",
+        type=bpy.types.Object,
+        options={"HIDDEN"},
+        description="The object that drove this handle at bind (none if added since)",
+    )
 
 
 class LaplaceDeformSettings(bpy.types.PropertyGroup):
