@@ -217,7 +217,8 @@ class _IterativeSystem(_LinearSystem):
     of a factor LSE's scale correction needs anyway, and it keeps the count
     nearly independent of the size on regular meshes (one right-hand side:
     65, 69, 72 iterations at 5k, 20k, 50k vertices; the 12 affine responses
-    together: 31, 33, 33); an irregular scan needs more (509 and 135 at 134k).
+    together, from the naive responses: 28 at 10k and 50k); an irregular scan
+    needs more (509, and 131 for the responses, at 134k).
 
     Parameters
     ----------
