@@ -16,6 +16,7 @@ the handlers call ``solve_live`` and put a failure in ``settings.status``.
 import mathutils
 import numpy as np
 
+from ..core.rigid_fit import rigid_fit
 from . import mesh_io, preferences, session
 from .api import (
     REST_TOPOLOGY_KEY,
@@ -115,26 +116,6 @@ def check_bound_handles(obj):
                 f"handle {number} of '{obj.name}' follows '{handle.empty.name}' but followed "
                 f"'{handle.bound_empty.name}' at bind: Bind again"
             )
-
-
-def rigid_fit(source, target):
-    """The 4×4 rigid motion x ↦ R x + t that best maps `source` (k, 3) onto `target` (k, 3).
-
-    Least squares over the points [Kabsch 1976]: R is the rotation closest to
-    the cross-covariance of the centred points (its SVD, the reflection turned
-    into a rotation), t matches the centroids. Identity for k = 0; with fewer
-    than three points in general position the rotation is one of the minimizers.
-    """
-    motion = np.eye(4)
-    if len(source) == 0:
-        return motion
-    source_centre, target_centre = source.mean(axis=0), target.mean(axis=0)
-    covariance = (target - target_centre).T @ (source - source_centre)
-    left, _, right = np.linalg.svd(covariance)
-    turn = np.diag([1.0, 1.0, np.sign(np.linalg.det(left @ right)) or 1.0])
-    motion[:3, :3] = left @ turn @ right
-    motion[:3, 3] = target_centre - motion[:3, :3] @ source_centre
-    return motion
 
 
 def _kept_reference(settings, handle):

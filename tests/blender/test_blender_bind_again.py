@@ -6,6 +6,7 @@ import pytest
 from mathutils import Euler
 
 from laplace_addon.blender import binding, mesh_io
+from laplace_addon.core.rigid_fit import rigid_fit
 
 from .conftest import activate, add_empty, make_strip, set_up_handles
 
@@ -62,7 +63,7 @@ def test_a_handle_added_mid_pose_holds_its_vertices_where_they_are_shown(posed):
 
     assert bpy.ops.laplace.bind() == {"FINISHED"}
 
-    fit = binding.rigid_fit(rest[middle], shown[middle])
+    fit = rigid_fit(rest[middle], shown[middle])
     held = rest[middle] @ fit[:3, :3].T + fit[:3, 3]
     after = mesh_io.read_positions(obj.data)
     np.testing.assert_allclose(after[middle], held, atol=1e-5)
@@ -113,16 +114,3 @@ def test_a_handle_given_another_empty_stops_live_until_bind(posed):
     np.testing.assert_allclose(
         mesh_io.read_positions(obj.data)[tip], shown[tip] - np.array([0.0, 0.0, 1.0]), atol=1e-5
     )
-
-
-def test_rigid_fit_recovers_a_rigid_motion_and_never_reflects():
-    points = np.random.default_rng(1).standard_normal((20, 3))
-    motion = np.eye(4)
-    motion[:3, :3] = np.array(Euler((0.3, -1.1, 2.0)).to_matrix())
-    motion[:3, 3] = [1.0, -2.0, 0.5]
-    np.testing.assert_allclose(
-        binding.rigid_fit(points, points @ motion[:3, :3].T + motion[:3, 3]), motion, atol=1e-12
-    )
-    mirrored = binding.rigid_fit(points, points * [-1.0, 1.0, 1.0])
-    assert np.linalg.det(mirrored[:3, :3]) == pytest.approx(1.0)
-    np.testing.assert_array_equal(binding.rigid_fit(np.empty((0, 3)), np.empty((0, 3))), np.eye(4))
