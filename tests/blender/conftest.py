@@ -34,8 +34,18 @@ def addon(empty_scene):
 @pytest.fixture
 def bound_strip(addon):
     """``make_strip`` with ``set_up_handles`` (arap), bound; returns (object, Empty)."""
+    return bind_strip("arap")
+
+
+@pytest.fixture
+def bound_lse_strip(addon):
+    """``bound_strip`` with ``lse``: a direct solve, whose result depends only on the pose."""
+    return bind_strip("lse")
+
+
+def bind_strip(method):
     obj = make_strip()
-    empty = set_up_handles(obj)
+    empty = set_up_handles(obj, method=method)
     activate(obj)
     assert bpy.ops.laplace.bind() == {"FINISHED"}
     return obj, empty

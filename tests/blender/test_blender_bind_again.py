@@ -12,12 +12,9 @@ from .conftest import activate, add_empty, make_strip, set_up_handles
 
 
 @pytest.fixture
-def posed(addon):
-    """An ``lse`` strip (deterministic solves) bound, its tip lifted and turned; (obj, Empty)."""
-    obj = make_strip()
-    empty = set_up_handles(obj, method="lse")
-    activate(obj)
-    assert bpy.ops.laplace.bind() == {"FINISHED"}
+def posed(bound_lse_strip):
+    """``bound_lse_strip`` with its tip lifted and turned; (obj, Empty)."""
+    obj, empty = bound_lse_strip
     empty.location.z += 1.0
     empty.rotation_euler.x = 0.4
     bpy.context.view_layer.update()

@@ -20,16 +20,6 @@ MOVES = 5
 
 
 @pytest.fixture
-def bound_strip(addon):
-    """A strip bound with `lse` (a direct solve: its result depends only on the pose)."""
-    obj = make_strip()
-    empty = set_up_handles(obj, method="lse")
-    activate(obj)
-    assert bpy.ops.laplace.bind() == {"FINISHED"}
-    return obj, empty
-
-
-@pytest.fixture
 def interactive(monkeypatch):
     """Blender as with a window: timers would run, slow solves may be deferred."""
     monkeypatch.setattr(scheduler, "interactive", lambda: True)
@@ -72,9 +62,9 @@ def drag(empty, start, steps=MOVES):
 
 
 def test_slow_updates_coalesce_into_one_solve_at_the_latest_pose(
-    bound_strip, interactive, monkeypatch
+    bound_lse_strip, interactive, monkeypatch
 ):
-    obj, empty = bound_strip
+    obj, empty = bound_lse_strip
     start = empty.location.z
     # The shape a synchronous update gives at the drag's last pose, then elsewhere.
     every_solve_is_fast(monkeypatch)
@@ -107,8 +97,8 @@ def test_slow_updates_coalesce_into_one_solve_at_the_latest_pose(
     assert timer_waits() and deform_calls(obj) == calls + 1
 
 
-def test_fast_updates_stay_synchronous(bound_strip, interactive, monkeypatch):
-    obj, empty = bound_strip
+def test_fast_updates_stay_synchronous(bound_lse_strip, interactive, monkeypatch):
+    obj, empty = bound_lse_strip
     every_solve_is_fast(monkeypatch)
     calls = deform_calls(obj)
 
@@ -119,9 +109,9 @@ def test_fast_updates_stay_synchronous(bound_strip, interactive, monkeypatch):
 
 
 def test_a_slow_object_stays_deferred_until_a_solve_takes_under_half_a_frame(
-    bound_strip, interactive, monkeypatch
+    bound_lse_strip, interactive, monkeypatch
 ):
-    obj, empty = bound_strip
+    obj, empty = bound_lse_strip
     frame = scheduler.FRAME_BUDGET_SECONDS
     # Each live solve lasts the next of these on the scheduler's clock.
     durations = iter([1.5 * frame, 0.75 * frame, 0.25 * frame])
@@ -156,8 +146,8 @@ def test_a_slow_object_stays_deferred_until_a_solve_takes_under_half_a_frame(
     assert move_and_count_solves() == 1 and scheduler.pending_names() == set()
 
 
-def test_background_mode_stays_synchronous_however_slow(bound_strip, monkeypatch):
-    obj, empty = bound_strip
+def test_background_mode_stays_synchronous_however_slow(bound_lse_strip, monkeypatch):
+    obj, empty = bound_lse_strip
     every_solve_is_slow(monkeypatch)
     calls = deform_calls(obj)
 
@@ -167,8 +157,8 @@ def test_background_mode_stays_synchronous_however_slow(bound_strip, monkeypatch
     assert not timer_waits()
 
 
-def test_frame_changes_stay_synchronous_however_slow(bound_strip, interactive, monkeypatch):
-    obj, empty = bound_strip
+def test_frame_changes_stay_synchronous_however_slow(bound_lse_strip, interactive, monkeypatch):
+    obj, empty = bound_lse_strip
     rest = positions(obj)
     tip = mesh_io.vertex_group_indices(obj, "tip")
     start = empty.location.copy()
@@ -184,8 +174,8 @@ def test_frame_changes_stay_synchronous_however_slow(bound_strip, interactive, m
     assert scheduler.pending_names() == set()
 
 
-def test_a_failure_at_timer_time_goes_to_the_status(bound_strip, interactive, monkeypatch):
-    obj, empty = bound_strip
+def test_a_failure_at_timer_time_goes_to_the_status(bound_lse_strip, interactive, monkeypatch):
+    obj, empty = bound_lse_strip
     every_solve_is_slow(monkeypatch)
     drag(empty, empty.location.z)
     before = positions(obj)
@@ -198,8 +188,8 @@ def test_a_failure_at_timer_time_goes_to_the_status(bound_strip, interactive, mo
     np.testing.assert_array_equal(positions(obj), before)
 
 
-def test_objects_deleted_or_no_longer_live_are_skipped(bound_strip, interactive, monkeypatch):
-    obj, empty = bound_strip
+def test_objects_deleted_or_no_longer_live_are_skipped(bound_lse_strip, interactive, monkeypatch):
+    obj, empty = bound_lse_strip
     other = make_strip("Other")
     other_empty = set_up_handles(other, method="lse")
     activate(other)
@@ -218,8 +208,10 @@ def test_objects_deleted_or_no_longer_live_are_skipped(bound_strip, interactive,
     assert scheduler.pending_names() == set()
 
 
-def test_loading_a_file_drops_the_pending_solves(bound_strip, interactive, monkeypatch, tmp_path):
-    obj, empty = bound_strip
+def test_loading_a_file_drops_the_pending_solves(
+    bound_lse_strip, interactive, monkeypatch, tmp_path
+):
+    obj, empty = bound_lse_strip
     every_solve_is_fast(monkeypatch)
     move_to(empty, empty.location.z + 0.1)  # measured
     path = str(tmp_path / "pending.blend")
