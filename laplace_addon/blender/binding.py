@@ -74,7 +74,7 @@ def record_reference(obj, handle):
 
 
 def _set_reference(handle, pose):
-    """Keep `pose`, the Empty's local matrix, as the one that stands for the rest shape."""
+    """Keep `pose`, a local-space Empty matrix, as the one that stands for the rest shape."""
     values = pose.ravel()
     handle.bind_matrix = values
     handle.solved_matrix = values
@@ -110,16 +110,23 @@ def check_bound_handles(obj):
                 f"handle {number} of '{obj.name}' is '{handle.vertex_group}' but was {was} "
                 "at bind: Bind again"
             )
-        # Bindings made before Empties were recorded have none to compare.
-        if handle.bound_empty is not None and handle.empty != handle.bound_empty:
+        if not _same_empty_as_bound(handle):
+            was = (
+                f"'{handle.bound_empty.name}'" if handle.bound_empty else "an object since deleted"
+            )
             raise DeformError(
                 f"handle {number} of '{obj.name}' follows '{handle.empty.name}' but followed "
-                f"'{handle.bound_empty.name}' at bind: Bind again"
+                f"{was} at bind: Bind again"
             )
 
 
+def _same_empty_as_bound(handle):
+    # A binding saved before Empties were recorded has none to compare: it counts as the same.
+    return not handle.bound_empty_recorded or handle.empty == handle.bound_empty
+
+
 def _kept_reference(settings, handle):
-    """The reference pose a Bind keeps for `handle`, or None to take the Empty's current one.
+    """The reference pose a Bind keeps for `handle`, or None when it needs a new one.
 
     Binding again an object that is bound (to add a handle, or after changing a
     group) keeps the reference poses of the handles that are unchanged since,
@@ -129,10 +136,30 @@ def _kept_reference(settings, handle):
     unchanged = (
         settings.is_bound
         and handle.vertex_group == handle.bound_group
-        and handle.empty == handle.bound_empty
+        and _same_empty_as_bound(handle)
         and is_recorded(handle.bind_matrix)
     )
     return matrix_from_row_major(handle.bind_matrix) if unchanged else None
+
+
+def _reference_holding_shown(obj, handle, current, rest, shown):
+    """The reference pose that holds the handle's vertices where the mesh shows them.
+
+    With F the rigid motion that best maps the vertices' rest positions onto
+    their shown ones, fitted in world space, the reference W⁻¹ F⁻¹ W · current
+    (W the mesh object's world matrix) makes the handle's motion W⁻¹ F W at the
+    Empty's current pose. In world space the reference is F⁻¹ times the Empty's
+    world matrix, a pose an Empty can take even when the mesh object is scaled
+    unevenly (where a local-space fit would ask Reset for a sheared Empty).
+    """
+    world = np.array(obj.matrix_world)
+    vertices = mesh_io.vertex_group_indices(obj, handle.vertex_group)
+
+    def in_world(points):
+        return points[vertices] @ world[:3, :3].T + world[:3, 3]
+
+    shown_by = rigid_fit(in_world(rest), in_world(shown))
+    return np.linalg.inv(world) @ np.linalg.inv(shown_by) @ world @ current
 
 
 def handle_deltas(obj, depsgraph=None):
@@ -204,10 +231,12 @@ def bind(obj, progress=None):
     A handle unchanged since the previous Bind of a bound object keeps its
     reference pose (``_kept_reference``). Any other handle's reference is the
     pose that puts its vertices, by the rigid motion that fits them best, where
-    the mesh shows them now: its Empty's current pose for a mesh at rest, and
-    for one posed (a handle added or regrouped mid-pose) the pose that keeps the
-    shape. The mesh then shows the solution for the Empties' current poses, the
-    rest shape when they are all at their references.
+    the mesh shows them now (``_reference_holding_shown``): its Empty's current
+    pose for a mesh at rest, and for one posed (a handle added or regrouped
+    mid-pose, or a Deform result) the pose that keeps the shape. The mesh then
+    shows the solution for the Empties' current poses, the rest shape when they
+    are all at their references; if that solve fails, the binding stands and
+    the status says why the mesh shows its rest shape.
     `progress(fraction)` is called between stages when given. Returns the binding.
     """
     report = progress or (lambda _fraction: None)
@@ -215,8 +244,9 @@ def bind(obj, progress=None):
     check_handles(obj)
     settings = obj.laplace_deform
     rest = rest_positions(obj)
-    # Only a bound object can show anything but its rest shape.
-    shown = mesh_io.read_positions(obj.data) if settings.is_bound else None
+    # Without a stored rest the mesh shows its rest shape; with one (bound, or
+    # deformed once by Deform) it may show another.
+    shown = mesh_io.read_positions(obj.data) if has_stored_rest(obj) else None
     current_poses, reference_poses = [], []
     for handle in settings.handles:
         current = local_matrix(obj, handle.empty)
@@ -224,10 +254,7 @@ def bind(obj, progress=None):
         if reference is None and shown is None:
             reference = current
         elif reference is None:
-            vertices = mesh_io.vertex_group_indices(obj, handle.vertex_group)
-            shown_by = rigid_fit(rest[vertices], shown[vertices])
-            # The Empty's current pose now stands for its vertices where they are shown.
-            reference = np.linalg.inv(shown_by) @ current
+            reference = _reference_holding_shown(obj, handle, current, rest, shown)
         # A reference pose that cannot be inverted would fail every later move.
         inverse(reference, f"'{handle.empty.name}'")
         current_poses.append(current)
@@ -261,6 +288,7 @@ def bind(obj, progress=None):
             _set_reference(handle, pose)
             handle.bound_group = handle.vertex_group
             handle.bound_empty = handle.empty
+            handle.bound_empty_recorded = True
         write_deformed(obj, rest)
         session.store(obj, binding)
         settings.is_bound = True

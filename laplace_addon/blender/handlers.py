@@ -30,8 +30,11 @@ from . import scheduler, session
 from .guard import handlers_paused, paused
 from .properties import LaplaceDeformSettings
 
-# The message bus identifies a subscription by its owner: any object, kept for the session.
-_SUBSCRIPTION_OWNER = object()
+# The message bus identifies a subscription by its owner: any object, kept for
+# the session. A reload of this module keeps its globals, so the owner survives
+# it and ``register`` still clears the subscription made before the reload
+# (one left behind crashes the bpy 4.2 module at exit).
+_SUBSCRIPTION_OWNER = globals().get("_SUBSCRIPTION_OWNER") or object()
 
 
 def live_objects(scene):

@@ -133,6 +133,8 @@ class LAPLACE_OT_bind(_ObjectOperator, bpy.types.Operator):
             else ""
         )
         solver = f"{stats.backend}, {stats.lse_solver}" if stats.lse_solver else stats.backend
+        if settings.status:  # bound, but the Empties' current poses did not solve
+            self.report({"WARNING"}, settings.status)
         return (
             f"Bound '{obj.name}': {stats.unknowns} unknowns, {len(settings.handles)} handle(s) "
             f"in {stats.bind_seconds:.3f} s ({solver}){overlap}"

@@ -73,8 +73,11 @@ class LaplaceHandle(bpy.types.PropertyGroup):
         name="Bound Empty",
         type=bpy.types.Object,
         options={"HIDDEN"},
-        description="The object that drove this handle at bind (none if added since)",
+        description="The object that drove this handle at bind (none if added or deleted since)",
     )
+    # Tells a deleted bound Empty (the pointer cleared) from a binding saved
+    # before Empties were recorded, which has none to compare.
+    bound_empty_recorded: bpy.props.BoolProperty(name="Bound Empty Recorded", options={"HIDDEN"})
 
 
 class LaplaceDeformSettings(bpy.types.PropertyGroup):

@@ -111,3 +111,70 @@ def test_a_handle_given_another_empty_stops_live_until_bind(posed):
     np.testing.assert_allclose(
         mesh_io.read_positions(obj.data)[tip], shown[tip] - np.array([0.0, 0.0, 1.0]), atol=1e-5
     )
+
+
+def test_a_binding_saved_before_empties_were_recorded_keeps_its_reference(posed):
+    obj, empty = posed
+    empty.scale = (1.5, 1.5, 1.5)  # a pose no rigid fit could stand in for
+    bpy.context.view_layer.update()
+    handle = obj.laplace_deform.handles[0]
+    handle.bound_empty, handle.bound_empty_recorded = None, False
+    shown, reference = mesh_io.read_positions(obj.data), np.array(handle.bind_matrix)
+
+    assert bpy.ops.laplace.bind() == {"FINISHED"}
+
+    np.testing.assert_array_equal(np.array(handle.bind_matrix), reference)
+    np.testing.assert_allclose(mesh_io.read_positions(obj.data), shown, atol=1e-5)
+
+
+def test_a_deleted_bound_empty_replaced_by_another_stops_live_until_bind(posed):
+    obj, empty = posed
+    shown = mesh_io.read_positions(obj.data)
+    bpy.data.objects.remove(empty)
+    other = add_empty("Other", [2.0, 0.0, 1.0])
+    obj.laplace_deform.handles[0].empty = other
+
+    other.location.z += 0.5
+    bpy.context.view_layer.update()
+
+    assert "follows 'Other' but followed an object since deleted" in obj.laplace_deform.status
+    np.testing.assert_array_equal(mesh_io.read_positions(obj.data), shown)
+
+
+def test_reset_after_a_handle_added_mid_pose_on_an_unevenly_scaled_object(addon):
+    obj = make_strip()
+    obj.scale = (1.0, 3.0, 1.0)
+    obj.rotation_euler = Euler((0.0, 0.0, 0.7))
+    bpy.context.view_layer.update()
+    empty = set_up_handles(obj, method="lse")
+    activate(obj)
+    assert bpy.ops.laplace.bind() == {"FINISHED"}
+    empty.location.z += 1.0
+    empty.rotation_euler.x = 0.5
+    bpy.context.view_layer.update()
+    handle, _ = add_middle_handle(obj)
+    assert bpy.ops.laplace.bind() == {"FINISHED"}
+    reference = np.array(obj.matrix_world) @ np.array(handle.bind_matrix).reshape(4, 4)
+
+    assert bpy.ops.laplace.reset() == {"FINISHED"}
+    bpy.context.view_layer.update()
+
+    # The reference is a pose an Empty can take (no shear), so Reset puts it there exactly.
+    np.testing.assert_allclose(np.array(handle.empty.matrix_world), reference, atol=1e-5)
+    np.testing.assert_allclose(
+        mesh_io.read_positions(obj.data), binding.rest_positions(obj), atol=1e-5
+    )
+
+
+def test_bind_after_a_deform_keeps_the_deformed_shape(addon):
+    obj = make_strip()
+    empty = set_up_handles(obj, method="lse")
+    activate(obj)
+    empty.location.z += 1.0
+    bpy.context.view_layer.update()
+    assert bpy.ops.laplace.deform() == {"FINISHED"}
+    deformed = mesh_io.read_positions(obj.data)
+
+    assert bpy.ops.laplace.bind() == {"FINISHED"}
+
+    np.testing.assert_allclose(mesh_io.read_positions(obj.data), deformed, atol=1e-5)

@@ -53,6 +53,27 @@ def test_register_and_unregister_twice_cleanly(empty_scene):
         assert set(handler_counts().values()) == {0}
 
 
+def test_a_reload_of_the_handlers_leaves_no_subscription_behind():
+    # register() clears the subscription of the owner it knows: a new owner after a
+    # reload would leave the old subscription behind, which crashes bpy 4.2 at exit.
+    # In a process of its own, so that the reload touches no other test.
+    script = (
+        "import importlib\n"
+        "import laplace_addon\n"
+        "from laplace_addon.blender import handlers\n"
+        "laplace_addon.register()\n"
+        "owner = handlers._SUBSCRIPTION_OWNER\n"
+        "importlib.reload(handlers)\n"
+        "assert handlers._SUBSCRIPTION_OWNER is owner\n"
+        "handlers.register()\n"
+        "laplace_addon.unregister()\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, check=False
+    )
+    assert result.returncode == 0, result.stderr
+
+
 def test_the_engine_and_the_package_import_without_bpy():
     script = (
         "import sys; sys.modules['bpy'] = None\n"  # any `import bpy` now raises ImportError
