@@ -30,6 +30,12 @@ def handler_counts():
     }
 
 
+def run_in_a_fresh_interpreter(script):
+    return subprocess.run(
+        [sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, check=False
+    )
+
+
 def test_register_and_unregister_twice_cleanly(empty_scene):
     for _ in range(2):
         laplace_addon.register()
@@ -68,9 +74,7 @@ def test_a_reload_of_the_handlers_leaves_no_subscription_behind():
         "handlers.register()\n"
         "laplace_addon.unregister()\n"
     )
-    result = subprocess.run(
-        [sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, check=False
-    )
+    result = run_in_a_fresh_interpreter(script)
     assert result.returncode == 0, result.stderr
 
 
@@ -84,9 +88,7 @@ def test_the_engine_and_the_package_import_without_bpy():
         "except ImportError:\n"
         "    print('lazy')\n"
     )
-    result = subprocess.run(
-        [sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, check=False
-    )
+    result = run_in_a_fresh_interpreter(script)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "lazy"
 
