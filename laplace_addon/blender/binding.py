@@ -246,7 +246,8 @@ def bind(obj, progress=None):
     rest = rest_positions(obj)
     # Without a stored rest the mesh shows its rest shape; with one (bound, or
     # deformed once by Deform) it may show another.
-    shown = mesh_io.read_positions(obj.data) if has_stored_rest(obj) else None
+    rest_stored = has_stored_rest(obj)
+    shown = mesh_io.read_positions(obj.data) if rest_stored else None
     current_poses, reference_poses = [], []
     for handle in settings.handles:
         current = local_matrix(obj, handle.empty)
@@ -281,7 +282,7 @@ def bind(obj, progress=None):
     report(0.9)
 
     with handlers_paused():
-        if not has_stored_rest(obj):
+        if not rest_stored:
             store_rest(obj, rest)
         mesh_io.write_point_ints(obj.data, ROLE_ATTRIBUTE, roles)
         for handle, pose in zip(settings.handles, reference_poses, strict=True):
