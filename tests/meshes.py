@@ -102,3 +102,9 @@ def rotation(axis, degrees):
 def diagonal(vertices):
     """Bounding-box diagonal length."""
     return float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0)))
+
+
+def twisted_targets(vertices, handles, degrees=45.0, shift=(0.3, 0.0, 0.5)):
+    """The handles turned about z around their centroid by `degrees`, then shifted."""
+    center = vertices[handles].mean(axis=0)
+    return (vertices[handles] - center) @ rotation([0, 0, 1], degrees).T + center + shift

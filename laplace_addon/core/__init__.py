@@ -5,14 +5,7 @@ deformer = LaplacianDeformer(V, F, anchors, handles, method="arap")
 V_new = deformer.deform(targets)
 """
 
-from .deformer import (
-    CONSTRAINTS,
-    LSE_SOLVERS,
-    METHODS,
-    WEIGHTS,
-    DeformerStats,
-    LaplacianDeformer,
-)
+from .deformer import DeformerStats, LaplacianDeformer
 from .laplacian import (
     cotangent_edge_weights,
     cotangent_laplacian,
@@ -20,6 +13,7 @@ from .laplacian import (
     row_normalized,
     uniform_laplacian,
 )
+from .options import CONSTRAINTS, LSE_SOLVERS, METHODS, WEIGHTS, DeformOptions
 from .rotations import closest_rotations
 from .solvers import BACKENDS, cholmod_available, factorize, resolve_backend
 
@@ -29,6 +23,7 @@ __all__ = [
     "LSE_SOLVERS",
     "METHODS",
     "WEIGHTS",
+    "DeformOptions",
     "DeformerStats",
     "LaplacianDeformer",
     "cholmod_available",

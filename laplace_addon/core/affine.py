@@ -24,6 +24,10 @@ Two layouts, after the systems' unknowns:
 import numpy as np
 import scipy.sparse as sp
 
+# Precomputed affine responses are dense (unknowns × 4 or 12 per group): kept
+# only while they fit in this, beyond it ``deform_affine`` solves as ``deform``.
+AFFINE_RESPONSE_BYTES = 256 * 2**20
+
 
 def motion_basis(handle_rest, groups, group_count, dofs_per_vertex):
     """The sparse basis E of handle displacements that affine group motions span.

@@ -4,26 +4,15 @@ Three energies over the deformed positions V' (n, 3), with anchors fixed at
 rest and handles at their targets (hard: eliminated exactly; soft: the report's
 weighted least squares, a penalty w² ‖v'_c − u_c‖² per constrained vertex):
 
-- ``naive`` — the report's method: E = Σ_i ‖(L̄ V')_i − δ_i‖², δ = L̄ V at rest,
-  L̄ the row-normalized Laplacian. Normal equations L̄ᵀL̄ V' = L̄ᵀ δ, one n × n
-  factorization shared by x, y and z. Not rotation invariant: δ keeps its rest
-  orientation.
-- ``lse`` — Laplacian Surface Editing [Sorkine et al. 2004, §4]: δ_i transformed
-  by an implicit linearized similarity T_i(V') (similarity.py); one 3n × 3n
-  system, factored (``lse_solver="direct"``) or solved by block conjugate
-  gradients preconditioned by the naive factor for each of x, y and z
-  (``"iterative"``, conjugate_gradients.py), which binds large meshes in half
-  the memory or less, at the cost of a slower ``deform(targets)``. Then the
-  paper's scale correction: the linearized T_i admit a scale, which shrinks
-  protrusions under large rotations, so each transformed δ_i is given back its
-  rest length and V' re-solved with the naive system.
-- ``arap`` — As-Rigid-As-Possible [Sorkine and Alexa 2007] (arap.py): local
-  rotations / global Poisson solve on the factored cotangent Laplacian,
-  accelerated by L-BFGS with that factor as its initial inverse Hessian (so
-  an unaccelerated step is exactly a local/global iteration) and
-  warm-started from the previous result.
+- ``naive`` — the report's method, L̄ᵀL̄ normal equations (methods/naive.py);
+- ``lse`` — Laplacian Surface Editing [Sorkine et al. 2004, §4], factored or
+  by block PCG, with the paper's scale correction (methods/lse.py);
+- ``arap`` — As-Rigid-As-Possible [Sorkine and Alexa 2007], local/global
+  iterations accelerated by L-BFGS and warm-started (methods/arap.py).
 
-What is solved is only the part that can move: vertices outside ``roi``, in a
+This module validates the input, gives every vertex its role (a ``Problem``,
+problem.py), hands it to the method's solver and keeps the statistics. What
+is solved is only the part that can move: vertices outside ``roi``, in a
 connected component with no constraint, or in no triangle stay at rest and are
 left out of every system, so a local edit on a large mesh costs its region.
 Everything that depends on the handle targets is a right-hand side; the
@@ -41,55 +30,32 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from . import affine, validation
-from .arap import ArapTerms, rest_stable_weights
-from .conjugate_gradients import block_pcg
-from .laplacian import (
-    cotangent_edge_weights,
-    laplacian_from_edges,
-    row_normalized,
-    uniform_edge_weights,
-)
-from .rotations import (
-    closest_rotations,
-    rotation_from_vector,
-    to_components,
-    vector_from_rotation,
-)
+from .laplacian import cotangent_edge_weights, uniform_edge_weights
+from .methods import SOLVERS
+from .options import DeformOptions
+from .problem import Problem
 from .scatter import scatter_sum
-from .similarity import similarity_operator
-from .solvers import factorize, resolve_backend
+from .solvers import resolve_backend
 
-METHODS = ("naive", "lse", "arap")
-WEIGHTS = ("cotangent", "uniform")
-CONSTRAINTS = ("hard", "soft")
-INITIAL_GUESSES = ("harmonic", "rest")
-LSE_SOLVERS = ("auto", "direct", "iterative")
-# "auto" solves LSE iteratively from this many unknown vertices. Measured (one
-# process per variant, 2 shared cores; bind with one group's 12 affine
-# responses), iterative against direct: bind time 0.4× and peak memory 0.5× on
-# the 20k-vertex tube, 0.35× and 0.47× at 50k, 0.9× and 0.47× on the 134k-vertex
-# scan (1.4 GB against 2.9 GB: the direct factor grows faster than the mesh).
-# The price is ``deform(targets)`` without precomputed responses: 10–17× a
-# back-substitution on the tubes, ~120× on the scan (an irregular mesh, ~500
-# iterations). Below 20k the direct bind takes a few seconds and memory is no
-# concern, so the faster solves win.
-LSE_ITERATIVE_FROM = 20_000
-# The iterative LSE solve's relative residual per right-hand side: measured, it
-# brings the result to within 2e-10 of the bounding-box diagonal of the direct
-# solve up to 20k vertices; at 50k and on the 134k scan the two differ by
-# ~1.3e-8 for this or any tighter tolerance, the direct solve's own rounding in
-# this ill-conditioned system (1e-10 leaves 1.9e-8 at 50k).
-LSE_TOLERANCE = 1e-12
-# Measured solves took 30–80 iterations on the tubes, 135 (bind) and ~500 (one
-# right-hand side) on the scan; four times that is a failure to converge.
-LSE_MAX_ITERATIONS = 2000
-# Precomputed affine responses are dense (unknowns × 4 or 12 per group): kept
-# only while they fit in this, beyond it ``deform_affine`` solves as ``deform``.
-AFFINE_RESPONSE_BYTES = 256 * 2**20
-# ARAP's line search: Armijo's sufficient-decrease fraction, and the shortest
-# step tried before the iteration stops as converged to rounding.
-_ARMIJO = 1e-4
-_SHORTEST_STEP = 1.0 / 64
+# The options ``LaplacianDeformer`` took positionally after `handles` before
+# DeformOptions existed, in that order: scripts that pass them so keep working.
+_POSITIONAL = (
+    "method",
+    "weights",
+    "roi",
+    "constraints",
+    "soft_weight",
+    "backend",
+    "max_iterations",
+    "tolerance",
+    "scale_correction",
+    "initial_guess",
+    "lbfgs_memory",
+    "affine_groups",
+    "lse_solver",
+    "keep_negative_weights",
+)
+_OPTION_NAMES = frozenset(field.name for field in dataclasses.fields(DeformOptions))
 
 
 @dataclasses.dataclass
@@ -133,242 +99,6 @@ class DeformerStats:
         return dataclasses.asdict(self)
 
 
-class _LinearSystem:
-    """What every reduced system does with its ``_solve(rhs, initial)``: the
-    solutions for handle displacements, and the precomputed affine responses.
-
-    ``iterations`` counts the iterations of the latest solve (0 for a
-    back-substitution).
-    """
-
-    handle_coupling = None
-    responses = None
-    iterations = 0
-
-    def precompute_responses(self, motion_basis, initial=None):
-        """Solve once for each column of the (h·dofs, c) handle-displacement basis, as one block.
-
-        `initial`, a (u, c) guess at the responses, is where an iterative solve starts.
-        """
-        self.responses = self._solve((self.handle_coupling @ motion_basis).toarray(), initial)
-
-    def solve(self, handle_displacement, extra=None, motion=None, initial=None):
-        """d_u for the handle displacement, or for its `motion` coordinates when precomputed.
-
-        `initial`, a guess at d_u, is where an iterative solve starts.
-        """
-        self.iterations = 0
-        if motion is not None and self.responses is not None:
-            displacement = self.responses @ motion
-            if extra is not None:
-                displacement += self._solve(extra)
-            return displacement
-        rhs = self.handle_coupling @ handle_displacement
-        if extra is not None:
-            rhs = rhs + extra
-        return self._solve(rhs, initial)
-
-
-class _ReducedSystem(_LinearSystem):
-    """A quadratic energy in the displacement d = V' − V, reduced to its unknowns.
-
-        Q_uu d_u = −Q_uh d_h + extra          (hard handles: d_h given)
-        Q_uu d_u =  w² S d_h + extra          (soft: handles are unknowns with a
-                                               w² penalty already in Q_uu)
-
-    Every energy here is minimized by the rest shape, so in displacements the
-    constant terms vanish exactly: an unmoved handle gives d = 0 to the last bit,
-    not a rest shape rebuilt through an ill-conditioned solve. A solve is one
-    sparse product and one back-substitution.
-
-    Parameters
-    ----------
-    lower_block : (u, u) sparse, the lower triangle of the SPD Q_uu
-    handle_coupling : (u, h) sparse, the map from handle displacements to the load
-    matrix : the whole (u, u) Q_uu to keep for ``residual`` (ARAP's gradient), or
-        None to keep only the factor
-    """
-
-    def __init__(self, lower_block, handle_coupling, backend, matrix=None):
-        start = time.perf_counter()
-        self.factorization = factorize(lower_block, backend)
-        self.factor_seconds = time.perf_counter() - start
-        self.handle_coupling = handle_coupling
-        self.matrix = matrix
-
-    def residual(self, displacement, handle_displacement, extra):
-        """Q_uu d_u − (load of the handles + extra): half the energy's gradient in d_u."""
-        return self.matrix @ displacement - self.handle_coupling @ handle_displacement - extra
-
-    def _solve(self, rhs, initial=None):
-        """A back-substitution, which has no use for a guess."""
-        return self.factorization.solve(rhs)
-
-
-class _IterativeSystem(_LinearSystem):
-    """LSE's Q_uu = A_uᵀA_u (+ the soft penalty) solved by block PCG, never formed.
-
-    ``_ReducedSystem``'s equations, solved iteratively. Q_uu d is
-    applied as A_uᵀ(A_u d): A_u, the unknowns' columns of LSE's rows, has a third
-    of Q_uu's entries (1-ring rows against Q's 2-ring ones) and measured as fast
-    a product. The preconditioner is the naive system on the same unknowns
-    (L̄ᵀL̄ and the same penalty) for each of x, y and z, M = (L̄ᵀL̄)⁻¹ ⊗ I₃: LSE is
-    that system corrected by the similarity terms. It is one back-substitution
-    of a factor LSE's scale correction needs anyway, and it keeps the count
-    nearly independent of the size on regular meshes (one right-hand side:
-    65, 69, 72 iterations at 5k, 20k, 50k vertices; the 12 affine responses
-    together, from the naive responses: 28 at 10k and 50k); an irregular scan
-    needs more (509, and 131 for the responses, at 134k).
-
-    Parameters
-    ----------
-    unknown_columns : (rows, u) sparse A_u
-    penalty : (u,) float64 soft-constraint diagonal w², or None (hard)
-    handle_coupling : (u, h) sparse, the map from handle displacements to the load
-    preconditioner : the naive system's factorization, solving (u/3, j) blocks
-    """
-
-    def __init__(self, unknown_columns, penalty, handle_coupling, preconditioner):
-        self.unknown_columns = unknown_columns.tocsr()
-        self.penalty = None if penalty is None else penalty[:, None]
-        self.handle_coupling = handle_coupling
-        self.preconditioner = preconditioner
-
-    def apply(self, displacement):
-        """Q_uu d for a (u, j) block.
-
-        A_uᵀ is A_u's CSR read as CSC: measured as fast a product as a CSR copy.
-        """
-        product = self.unknown_columns.T @ (self.unknown_columns @ displacement)
-        if self.penalty is not None:
-            product += self.penalty * displacement
-        return product
-
-    def precondition(self, residual):
-        """((L̄ᵀL̄)⁻¹ ⊗ I₃) r for a (u, j) block.
-
-        Dof 3i + c is axis c of vertex i, so the block read as (u/3, 3j) holds
-        one naive right-hand side per (axis, column): one back-substitution.
-        """
-        size, columns = residual.shape
-        vertex_major = np.ascontiguousarray(residual).reshape(size // 3, 3 * columns)
-        return self.preconditioner.solve(vertex_major).reshape(size, columns)
-
-    def _solve(self, rhs, initial=None):
-        try:
-            solution, self.iterations = block_pcg(
-                self.apply,
-                self.precondition,
-                rhs,
-                initial,
-                tolerance=LSE_TOLERANCE,
-                max_iterations=LSE_MAX_ITERATIONS,
-            )
-        except ValueError as error:
-            raise ValueError(
-                f"lse's iterative solver failed: {error}; lse_solver='direct' factors "
-                "the system instead"
-            ) from error
-        return solution
-
-
-def _reduced_columns(unknown, handles, rows_operator):
-    """A_u, the unknown columns of A, and −Q_uh = −A_uᵀA_h of ‖A d‖²."""
-    columns = rows_operator.tocsc()
-    unknown_columns = columns[:, unknown]
-    return unknown_columns, -(unknown_columns.T @ columns[:, handles]).tocsr()
-
-
-def _reduced_blocks(unknown, handles, rows_operator=None, quadratic=None):
-    """Q_uu and −Q_uh of ‖A d‖² (Q = AᵀA, formed on those columns only) or of dᵀQd.
-
-    A function of its own so that the large intermediates are freed on return,
-    before the factorization needs the memory.
-    """
-    if rows_operator is not None:
-        unknown_columns, coupling = _reduced_columns(unknown, handles, rows_operator)
-        return (unknown_columns.T @ unknown_columns).tocsr(), coupling
-    unknown_rows = quadratic.tocsr()[unknown]
-    return unknown_rows[:, unknown], -unknown_rows[:, handles]
-
-
-def _per_axis_responses(naive_responses, group_count):
-    """The naive responses laid out as LSE's, each axis moving alone: LSE's CG's first guess.
-
-    LSE is the naive system corrected by the similarity terms, so the naive
-    response to entry (c, b) of a group's map, on axis c only, starts its CG
-    closer than zero does (measured on the tubes: 28 block iterations instead of
-    32 at 10k vertices, 34 at 50k).
-
-    Parameters
-    ----------
-    naive_responses : (u, 4k) float64, column 4g + b (affine.py's scalar layout)
-    group_count : int k
-
-    Returns
-    -------
-    (3u, 12k) float64, row 3i + c and column 12g + 4c + b (affine.py's LSE layout)
-    """
-    unknowns = naive_responses.shape[0]
-    by_entry = naive_responses.reshape(unknowns, group_count, 4)
-    guess = np.zeros((unknowns, 3, group_count, 3, 4))
-    for axis in range(3):
-        guess[:, axis, :, axis, :] = by_entry
-    return guess.reshape(3 * unknowns, 12 * group_count)
-
-
-def _connected_groups(members, edges, vertex_count):
-    """Label each vertex of `members` by its connected part of the subgraph they induce."""
-    inside = np.zeros(vertex_count, dtype=bool)
-    inside[members] = True
-    kept = edges[inside[edges[:, 0]] & inside[edges[:, 1]]]
-    graph = sp.csr_matrix(
-        (np.ones(len(kept)), (kept[:, 0], kept[:, 1])), (vertex_count, vertex_count)
-    )
-    _, labels = connected_components(graph, directed=False)
-    _, groups = np.unique(labels[members], return_inverse=True)
-    return groups
-
-
-class _Lbfgs:
-    """L-BFGS directions [Nocedal 1980] with the factored system as initial inverse Hessian.
-
-    For fixed rotations the ARAP energy is quadratic in the unknowns with
-    Hessian 2Q, so the initial direction −Q⁻¹ r (r = ½∇E) is exactly the
-    local/global step [Liu, Bouaziz and Kavan 2017]; the last `memory` pairs of
-    steps s and gradient changes y correct it for how the rotations move with
-    the positions. Pairs without positive curvature are skipped, which keeps
-    every direction a descent direction.
-    """
-
-    def __init__(self, memory, inverse):
-        self.memory = memory
-        self.inverse = inverse
-        self.pairs = []
-
-    def direction(self, gradient):
-        q = gradient.copy()
-        alphas = []
-        for step, change, rho in reversed(self.pairs):
-            alphas.append(rho * np.vdot(step, q))
-            q -= alphas[-1] * change
-        direction = self.inverse(q)
-        for (step, change, rho), alpha in zip(self.pairs, reversed(alphas), strict=True):
-            direction += (alpha - rho * np.vdot(change, direction)) * step
-        return -direction
-
-    def update(self, step, change):
-        curvature = np.vdot(step, change)
-        if self.memory and curvature > 1e-10 * np.linalg.norm(step) * np.linalg.norm(change):
-            self.pairs.append((step, change, 1.0 / curvature))
-            del self.pairs[: -self.memory]
-
-
-def _interleaved(vertex_indices):
-    """Degrees of freedom 3i, 3i+1, 3i+2 of each vertex i, in order."""
-    return (3 * vertex_indices[:, None] + np.arange(3)).ravel()
-
-
 class LaplacianDeformer:
     """Detail-preserving deformation of a triangle mesh; see the module docstring.
 
@@ -378,6 +108,10 @@ class LaplacianDeformer:
     triangles : (m, 3) int vertex indices (triangles repeating an index are dropped)
     anchors : int indices that stay at rest
     handles : int indices (distinct) whose targets ``deform`` takes, in this order
+    options : optional DeformOptions (options.py); option keywords given as
+        well are applied on top of it (``options.replace``). Every option can
+        also be given by keyword, and the first ones positionally in the order
+        below, as before options existed.
     method : "naive" | "lse" | "arap"
     weights : "cotangent" | "uniform"
     roi : optional int indices, the only vertices allowed to move (handles always may)
@@ -401,7 +135,7 @@ class LaplacianDeformer:
         motion lets the mesh slide away from it (measured, a move of 0.1% of
         the diagonal moves the Stanford bunny 3.6× and the camel head 14× as
         far within 10 iterations, to negative energies). True keeps them as
-        libigl does, except where they make a rest cell indefinite (arap.py):
+        libigl does, except where they make a rest cell indefinite (arap_energy.py):
         the same energy as libigl's, for comparing with it
     affine_groups : optional (len(handles),) int ≥ 0, the group of each handle
         vertex when the handles move as groups of affine maps (``deform_affine``);
@@ -430,22 +164,23 @@ class LaplacianDeformer:
         triangles,
         anchors,
         handles,
-        method="arap",
-        weights="cotangent",
+        *positional,
+        options=None,
         roi=None,
-        constraints="hard",
-        soft_weight=1.0,
-        backend="auto",
-        max_iterations=10,
-        tolerance=1e-4,
-        scale_correction=True,
-        initial_guess="harmonic",
-        lbfgs_memory=5,
         affine_groups=None,
-        lse_solver="auto",
-        keep_negative_weights=False,
+        **keywords,
     ):
         start = time.perf_counter()
+        keywords = _keywords(positional, keywords, roi=roi, affine_groups=affine_groups)
+        roi, affine_groups = keywords.pop("roi"), keywords.pop("affine_groups")
+        if options is None:
+            options = DeformOptions.from_keywords(**keywords)
+        elif not isinstance(options, DeformOptions):
+            raise ValueError(f"options must be a DeformOptions, got {type(options).__name__}")
+        elif keywords:
+            _check_option_names(keywords)
+            options = options.replace(**keywords)
+        self.options = options
         self.rest = validation.as_vertices(vertices)
         count = len(self.rest)
         all_triangles = validation.as_triangles(triangles, count)
@@ -464,33 +199,12 @@ class LaplacianDeformer:
             raise ValueError(
                 f"{len(both)} vertex/vertices are both anchor and handle (first: {int(both[0])})"
             )
-        self.method = validation.choice(method, "method", METHODS)
-        self.weights = validation.choice(weights, "weights", WEIGHTS)
-        self.constraints = validation.choice(constraints, "constraints", CONSTRAINTS)
-        soft_weight = float(soft_weight)
-        if not np.isfinite(soft_weight) or soft_weight <= 0:
-            raise ValueError(f"soft_weight must be a positive number, got {soft_weight}")
-        self.soft_weight = soft_weight
-        if int(max_iterations) != max_iterations or max_iterations < 1:
-            raise ValueError(f"max_iterations must be a whole number ≥ 1, got {max_iterations}")
-        self.max_iterations = int(max_iterations)
-        tolerance = float(tolerance)
-        if not np.isfinite(tolerance) or tolerance < 0:
-            raise ValueError(f"tolerance must be ≥ 0, got {tolerance}")
-        self.tolerance = tolerance
-        self.scale_correction = bool(scale_correction)
-        self.initial_guess = validation.choice(initial_guess, "initial_guess", INITIAL_GUESSES)
-        if int(lbfgs_memory) != lbfgs_memory or lbfgs_memory < 0:
-            raise ValueError(f"lbfgs_memory must be a whole number ≥ 0, got {lbfgs_memory}")
-        self.lbfgs_memory = int(lbfgs_memory)
-        self.keep_negative_weights = bool(keep_negative_weights)
-        self.backend = resolve_backend(backend)
-        self.lse_solver = validation.choice(lse_solver, "lse_solver", LSE_SOLVERS)
+        self.backend = resolve_backend(options.backend)
 
         self.stats = DeformerStats(
-            method=self.method,
-            weights=self.weights,
-            constraints=self.constraints,
+            method=options.method,
+            weights=options.weights,
+            constraints=options.constraints,
             backend=self.backend,
             vertices=count,
             triangles=len(self.triangles),
@@ -499,31 +213,36 @@ class LaplacianDeformer:
         lower, upper = self.rest.min(axis=0), self.rest.max(axis=0)
         self.diagonal = float(np.linalg.norm(upper - lower)) or 1.0
 
-        if self.weights == "cotangent":
+        if options.weights == "cotangent":
             edges, edge_weights, mollified = cotangent_edge_weights(self.rest, self.triangles)
         else:
             edges, edge_weights, mollified = uniform_edge_weights(self.triangles)
         self.stats.mollified_triangles = mollified
         self.edges, self.edge_weights = edges, edge_weights
-        self._adjacency = sp.csr_matrix(
-            (np.ones(2 * len(edges)), (edges.ravel(), edges[:, ::-1].ravel())), shape=(count, count)
-        )
-
-        self._assign_roles(roi)
-        self._set_affine_groups(affine_groups)
-        if self.method == "lse":
-            self.stats.lse_solver = self._resolved_lse_solver()
-        self._previous = None
-        self._turn_responses = None
+        self.affine_groups, self.affine_group_count = self._affine_groups(affine_groups)
+        self.problem = self._problem(roi)
+        self.unknown = self.problem.unknown
+        self.stats.unknowns = len(self.unknown)
+        self._solver = None
         if len(self.unknown):
-            self._bind_systems()
-            self._bind_affine_responses()
+            self._solver = SOLVERS[options.method](self.problem, self.stats)
         self.stats.bind_seconds = time.perf_counter() - start
+
+    def __getattr__(self, name):
+        """Each option reads as an attribute too (``deformer.method``), as before options."""
+        if name in _OPTION_NAMES:
+            return getattr(self.options, name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     # Roles -----------------------------------------------------------------
 
-    def _assign_roles(self, roi):
+    def _problem(self, roi):
+        """Every vertex's role, and the Problem the method's solver binds."""
         count = len(self.rest)
+        edges = self.edges
+        adjacency = sp.csr_matrix(
+            (np.ones(2 * len(edges)), (edges.ravel(), edges[:, ::-1].ravel())), shape=(count, count)
+        )
         anchor = np.zeros(count, dtype=bool)
         anchor[self.anchors] = True
         handle = np.zeros(count, dtype=bool)
@@ -537,7 +256,7 @@ class LaplacianDeformer:
         in_triangle = np.bincount(self.triangles.ravel(), minlength=count) > 0
 
         pinned = anchor | handle | ~movable
-        component_count, labels = connected_components(self._adjacency, directed=False)
+        component_count, labels = connected_components(adjacency, directed=False)
         component_pinned = np.bincount(labels, weights=pinned, minlength=component_count) > 0
         floating = in_triangle & ~component_pinned[labels]
         self.stats.loose_vertices = int((~in_triangle).sum())
@@ -545,34 +264,39 @@ class LaplacianDeformer:
         self.stats.unconstrained_components = len(np.unique(labels[floating]))
 
         unknown = movable & in_triangle & ~floating
-        if self.constraints == "hard":
+        if self.options.constraints == "hard":
             unknown &= ~(anchor | handle)
-        self.unknown = np.flatnonzero(unknown)
-        # The rows and cells that can change: the unknowns and their neighbours.
-        self._near_unknown = unknown | (self._adjacency @ unknown.astype(float) > 0)
-        self._soft_anchors = self.anchors[unknown[self.anchors]]
-        self.stats.unknowns = len(self.unknown)
-        if self.method == "lse" and len(self.unknown):
-            self._check_lse_pinning(labels, component_count, pinned)
+        unknown_indices = np.flatnonzero(unknown)
+        if self.options.method == "lse" and len(unknown_indices):
+            self._check_lse_pinning(unknown_indices, labels, component_count, pinned)
+        problem = Problem(
+            rest=self.rest,
+            triangles=self.triangles,
+            anchors=self.anchors,
+            handles=self.handles,
+            unknown=unknown_indices,
+            # The rows and cells that can change: the unknowns and their neighbours.
+            near_unknown=unknown | (adjacency @ unknown.astype(float) > 0),
+            soft_anchors=self.anchors[unknown[self.anchors]],
+            edges=edges,
+            edge_weights=self.edge_weights,
+            diagonal=self.diagonal,
+            affine_groups=self.affine_groups,
+            affine_group_count=self.affine_group_count,
+            keep_affine_responses=False,
+            options=self.options,
+            backend=self.backend,
+        )
+        solver = SOLVERS[self.options.method]
+        wanted = self.affine_groups is not None and len(self.handles) > 0
+        if wanted and hasattr(solver, "response_bytes"):
+            fits = solver.response_bytes(problem) <= affine.AFFINE_RESPONSE_BYTES
+            problem = dataclasses.replace(problem, keep_affine_responses=fits)
+        return problem
 
-    def _resolved_lse_solver(self):
-        """The solver ``lse_solver`` means for this many unknowns; see LSE_ITERATIVE_FROM.
-
-        Handles moved as affine groups whose responses would not be kept get the
-        direct solver whatever the size: each of their updates is then a solve,
-        which must be a back-substitution, not hundreds of CG iterations.
-        """
-        if self.lse_solver != "auto":
-            return self.lse_solver
-        if len(self.unknown) < LSE_ITERATIVE_FROM:
-            return "direct"
-        if self._affine_responses_wanted() and not self._affine_responses_fit():
-            return "direct"
-        return "iterative"
-
-    def _check_lse_pinning(self, labels, component_count, pinned):
+    def _check_lse_pinning(self, unknown, labels, component_count, pinned):
         """LSE leaves a similarity free unless 3 non-collinear constraints hold each part."""
-        parts = np.unique(labels[self.unknown])
+        parts = np.unique(labels[unknown])
         members = np.flatnonzero(pinned & np.isin(labels, parts))
         points = (self.rest[members] - self.rest.mean(axis=0)) / self.diagonal
         group = labels[members]
@@ -590,10 +314,10 @@ class LaplacianDeformer:
                 "(add anchors, or use 'arap' or 'naive')"
             )
 
-    def _set_affine_groups(self, affine_groups):
+    def _affine_groups(self, affine_groups):
+        """The validated (h,) int64 groups and their count, or (None, 0)."""
         if affine_groups is None:
-            self.affine_groups, self.affine_group_count = None, 0
-            return
+            return None, 0
         groups = np.asarray(affine_groups)
         if groups.shape != (len(self.handles),) or (
             len(groups) and not np.issubdtype(groups.dtype, np.integer)
@@ -605,148 +329,7 @@ class LaplacianDeformer:
         groups = groups.astype(np.int64)
         if len(groups) and groups.min() < 0:
             raise ValueError(f"affine_groups must be ≥ 0, got {int(groups.min())}")
-        self.affine_groups = groups
-        self.affine_group_count = int(groups.max()) + 1 if len(groups) else 0
-
-    # Systems ---------------------------------------------------------------
-
-    def _soft_terms(self, dofs_per_vertex):
-        """The soft constraints' penalty diagonal on the unknowns and their handle coupling.
-
-        Soft handles are unknowns: a penalty w² ‖d_c − (u_c − v_c)‖², not a
-        coupling through the energy, ties them to their targets.
-        """
-        dofs = _interleaved if dofs_per_vertex == 3 else np.asarray
-        unknown, handles = dofs(self.unknown), dofs(self.handles)
-        position = np.full(dofs_per_vertex * len(self.rest), -1, dtype=np.int64)
-        position[unknown] = np.arange(len(unknown))
-        penalized = position[dofs(np.concatenate([self._soft_anchors, self.handles]))]
-        diagonal = np.zeros(len(unknown))
-        diagonal[penalized] = self.soft_weight**2
-        coupling = sp.csr_matrix(
-            (
-                np.full(len(handles), self.soft_weight**2),
-                (position[handles], np.arange(len(handles))),
-            ),
-            shape=(len(unknown), len(handles)),
-        )
-        return diagonal, coupling
-
-    def _system(self, dofs_per_vertex, rows_operator=None, quadratic=None, keep_matrix=False):
-        """Reduce, factor and count an energy over vertex blocks of `dofs_per_vertex`.
-
-        The energy is either ‖A d‖² with `rows_operator` A, whose Q = AᵀA is only
-        ever formed on the unknown columns, or dᵀQd with `quadratic` Q.
-        """
-        dofs = _interleaved if dofs_per_vertex == 3 else np.asarray
-        unknown, handles = dofs(self.unknown), dofs(self.handles)
-        block, coupling = _reduced_blocks(unknown, handles, rows_operator, quadratic)
-        if self.constraints == "soft":
-            penalty, coupling = self._soft_terms(dofs_per_vertex)
-            block = block + sp.diags(penalty)
-        # Only the lower triangle goes on: unless kept, the full block is freed
-        # before factoring.
-        lower = sp.tril(block, format="csr")
-        kept = block.tocsr() if keep_matrix else None
-        del block
-        system = _ReducedSystem(lower, coupling, self.backend, kept)
-        self.stats.factorizations += 1
-        self.stats.factor_seconds += system.factor_seconds
-        return system
-
-    def _bind_systems(self):
-        near_unknown = self._near_unknown
-        self._rows = np.flatnonzero(near_unknown)
-        if self.method in ("naive", "lse"):
-            laplacian = laplacian_from_edges(self.edges, self.edge_weights, len(self.rest))
-            normalized = row_normalized(laplacian)
-            self._rows_operator = normalized[self._rows]
-            self._deltas = normalized @ self.rest
-        if self.method == "naive" or (self.method == "lse" and self.scale_correction):
-            self._naive = self._system(1, rows_operator=self._rows_operator)
-        else:
-            self._naive = None
-        if self.method == "lse":
-            self._similarity_rows = similarity_operator(
-                self.rest, self._deltas, self.edges, self._rows
-            )
-            laplacian_rows = sp.kron(self._rows_operator, sp.identity(3), format="csr")
-            rows_operator = laplacian_rows - self._similarity_rows
-            if self.stats.lse_solver == "iterative":
-                self._lse = self._iterative_lse_system(rows_operator)
-            else:
-                self._lse = self._system(3, rows_operator=rows_operator)
-        elif self.method == "arap":
-            weights = self.edge_weights
-            if self.weights == "cotangent" and self.keep_negative_weights:
-                weights = rest_stable_weights(self.rest, self.edges, weights)
-            elif self.weights == "cotangent":
-                weights = np.maximum(weights, 0.0)
-            self.stats.clamped_weights = int((weights != self.edge_weights).sum())
-            laplacian = laplacian_from_edges(self.edges, weights, len(self.rest))
-            self._arap_terms = ArapTerms(self.rest, self.edges, weights, near_unknown, self.unknown)
-            self._rest_load = (laplacian @ self.rest)[self.unknown]
-            self._arap = self._system(1, quadratic=laplacian, keep_matrix=True)
-            self._arap_rest = self.rest[self.unknown]
-            self._handle_groups = _connected_groups(self.handles, self.edges, len(self.rest))
-
-    def _iterative_lse_system(self, rows_operator):
-        """LSE's system for block PCG, preconditioned by the naive factor (built if needed)."""
-        naive = self._naive
-        if naive is None:  # no scale correction: factored for the preconditioner alone
-            naive = self._system(1, rows_operator=self._rows_operator)
-        unknown, handles = _interleaved(self.unknown), _interleaved(self.handles)
-        unknown_columns, coupling = _reduced_columns(unknown, handles, rows_operator)
-        penalty = None
-        if self.constraints == "soft":
-            penalty, coupling = self._soft_terms(3)
-        return _IterativeSystem(unknown_columns, penalty, coupling, naive.factorization)
-
-    def _affine_responses_wanted(self):
-        """Whether bind precomputes affine responses (when they fit)."""
-        return self.affine_groups is not None and self.method != "arap" and len(self.handles) > 0
-
-    def _affine_responses_fit(self):
-        """Whether the responses ``_bind_affine_responses`` keeps fit AFFINE_RESPONSE_BYTES."""
-        columns = 4 * self.affine_group_count
-        naive = self.method == "naive" or self.scale_correction
-        size = len(self.unknown) * columns if naive else 0
-        if self.method == "lse":
-            rows = int(self._near_unknown.sum())
-            size += 9 * (len(self.unknown) + rows) * columns
-        return 8 * size <= AFFINE_RESPONSE_BYTES
-
-    def _bind_affine_responses(self):
-        """Responses of the linear systems to every entry of the groups' maps.
-
-        ``lse`` with scale correction uses its solution only through the
-        transformed coordinates δ + D (V' − V), so it keeps their response
-        (rows × 12 per group) instead of the solution's.
-        """
-        if not self._affine_responses_wanted() or not self._affine_responses_fit():
-            return
-        columns = 4 * self.affine_group_count
-        rest = self.rest[self.handles]
-        groups, count = self.affine_groups, self.affine_group_count
-        if self._naive is not None:
-            self._naive.precompute_responses(affine.motion_basis(rest, groups, count, 1))
-            self.stats.affine_responses += columns
-        if self.method == "lse":
-            basis = affine.motion_basis(rest, groups, count, 3)
-            guess = None
-            if self._naive is not None and self.stats.lse_solver == "iterative":
-                guess = _per_axis_responses(self._naive.responses, count)
-            self._lse.precompute_responses(basis, guess)
-            if self.stats.lse_solver == "iterative":
-                self.stats.bind_cg_iterations = self._lse.iterations
-            if self._naive is not None:
-                similarity = self._similarity_rows.tocsc()
-                turn = similarity[:, _interleaved(self.unknown)] @ self._lse.responses
-                if self.constraints == "hard":  # soft handles are among the unknowns
-                    turn += (similarity[:, _interleaved(self.handles)] @ basis).toarray()
-                self._turn_responses = turn
-                self._lse.responses = None
-            self.stats.affine_responses += 3 * columns
+        return groups, int(groups.max()) + 1 if len(groups) else 0
 
     # Deformation -----------------------------------------------------------
 
@@ -796,22 +379,20 @@ class LaplacianDeformer:
         self.stats.iterations = 0
         self.stats.cg_iterations = 0
         self.stats.energy_history = []
-        moved = targets - self.rest[self.handles]
-        if not moved.any():
+        solver = self._solver
+        if not (targets - self.rest[self.handles]).any():
             # With the handles at rest the rest shape is every method's solution (for
             # ARAP the minimum its clamped weights, or the fixed point its rest-stable
             # ones, make it): return it exactly, not an iterate converging to it from
             # where the last drag left.
-            self._previous = None
+            if solver is not None:
+                solver.reset()
             self.stats.energy = 0.0
-        elif len(self.unknown) and self.method == "arap":
-            self._solve_arap(positions, targets, moved, warm_start)
-        elif len(self.unknown):
-            if self.method == "naive":
-                motion = None if transforms is None else affine.motion_coordinates(transforms, 1)
-                displacement = self._naive.solve(moved, motion=motion)
+        elif solver is not None:
+            if transforms is not None and hasattr(solver, "deform_affine"):
+                displacement = solver.deform_affine(targets, transforms, warm_start)
             else:
-                displacement = self._solve_lse(moved, transforms, warm_start)
+                displacement = solver.deform(targets, warm_start)
             positions[self.unknown] = self.rest[self.unknown] + displacement
         self.stats.deform_calls += 1
         self.stats.solve_seconds = time.perf_counter() - start
@@ -824,154 +405,31 @@ class LaplacianDeformer:
         errors.append(np.linalg.norm(positions[self.anchors] - self.rest[self.anchors], axis=1))
         return float(max((e.max() for e in errors if len(e)), default=0.0))
 
-    def _solve_lse(self, moved, transforms, warm_start):
-        motion = None if transforms is None else affine.motion_coordinates(transforms, 3)
-        if self._naive is None:
-            lse_motion = None if motion is None else motion[:, None]
-            return self._solve_similarities(moved, lse_motion, warm_start).reshape(-1, 3)
-        # T_i(V') δ_i = (D V')_i and D V = δ, so the transformed coordinates of the
-        # solution are δ + D (V' − V): one product with the operator LSE already built,
-        # or with its precomputed response to the handles' maps.
-        rest_deltas = self._deltas[self._rows]
-        if motion is not None and self._turn_responses is not None:
-            turn = self._turn_responses @ motion
-        else:
-            change = np.zeros_like(self.rest)
-            change[self.unknown] = self._solve_similarities(moved, None, warm_start).reshape(-1, 3)
-            if self.constraints == "hard":  # soft handles are among the unknowns
-                change[self.handles] = moved
-            turn = self._similarity_rows @ change.ravel()
-        turned = rest_deltas + turn.reshape(-1, 3)
-        turned_length = np.linalg.norm(turned, axis=1)
-        scale = np.divide(
-            np.linalg.norm(rest_deltas, axis=1),
-            turned_length,
-            out=np.ones_like(turned_length),
-            where=turned_length > 0,
+
+def _keywords(positional, keywords, **named):
+    """Every option and bind argument by name: `positional` ones in _POSITIONAL's order."""
+    if len(positional) > len(_POSITIONAL):
+        raise ValueError(
+            f"LaplacianDeformer takes at most {4 + len(_POSITIONAL)} positional arguments, "
+            f"got {4 + len(positional)}"
         )
-        # Minimizing ‖L̄V' − δ''‖² in displacements: L̄ᵀL̄ d = L̄ᵀ(δ'' − δ).
-        load = (self._rows_operator.T @ (turned * scale[:, None] - rest_deltas))[self.unknown]
-        naive_motion = None if transforms is None else affine.motion_coordinates(transforms, 1)
-        return self._naive.solve(moved, load, motion=naive_motion)
+    merged = dict(keywords)
+    for name, value in named.items():
+        if value is not None:
+            merged[name] = value
+    for name, value in zip(_POSITIONAL, positional, strict=False):
+        if name in merged:
+            raise ValueError(f"LaplacianDeformer got {name} both by position and by keyword")
+        merged[name] = value
+    merged.setdefault("roi", None)
+    merged.setdefault("affine_groups", None)
+    return merged
 
-    def _solve_similarities(self, moved, motion, warm_start):
-        """LSE's (3u, 1) displacement; an iterative solve starts from the previous one.
 
-        The previous solution is a guess, not part of the answer: the solve still
-        runs to the same relative residual, so a warm start saves iterations
-        (a third on a small drag) and changes the result only within it.
-        """
-        initial = self._previous if warm_start else None
-        displacement = self._lse.solve(moved.reshape(-1, 1), motion=motion, initial=initial)
-        if self.stats.lse_solver == "iterative":
-            self.stats.cg_iterations = self._lse.iterations
-            if self._lse.iterations:
-                self._previous = displacement
-        return displacement
-
-    def _solve_arap(self, positions, targets, moved, warm_start):
-        """Iterate from the warm start or the first guess; the result is left in `positions`."""
-        terms, unknown, system = self._arap_terms, self.unknown, self._arap
-        rest = self._arap_rest
-
-        def extra(loads):
-            return terms.right_hand_side(loads) - self._rest_load
-
-        def local_step(displacement, previous):
-            """E(V') = min_R E(V', R) at the displacement d, and its rotations."""
-            positions[unknown] = rest + displacement
-            rotations, energy = terms.local_step(positions, previous)
-            return rotations, energy + self._soft_penalty_energy(positions, targets)
-
-        loads = None
-        if warm_start and self._previous is not None:
-            # The previous rotations are the local step of the previous positions;
-            # only the cells at the moved handles are off, and the first step
-            # starts from them as it would from fresh ones, one local step cheaper.
-            # Their loads give both the energy here and the first gradient.
-            displacement, rotations = self._previous
-            positions[unknown] = rest + displacement
-            loads = terms.loads(rotations)
-            energy = terms.energy(positions, loads) + self._soft_penalty_energy(positions, targets)
-        else:
-            rotations = None
-            displacement = np.zeros_like(rest)
-            if self.initial_guess == "harmonic":
-                rotations = self._harmonic_rotations(targets)
-                displacement = system.solve(moved, extra(terms.loads(rotations)))
-            rotations, energy = local_step(displacement, rotations)
-        history = [energy]
-        # The energy is a difference of O(scale) terms: below this it is rounding.
-        # (It can be negative: cotangent weights of obtuse angles are.)
-        floor = 1e-13 * terms.energy_scale
-        lbfgs = _Lbfgs(self.lbfgs_memory, system.factorization.solve)
-        gradient = step = None
-        iterations = 0
-        while iterations < self.max_iterations and abs(history[-1]) > floor:
-            # Half the gradient at d, by the envelope theorem that of E(·, R) for
-            # the rotations of d: Q d − the load of the handles and of R.
-            if loads is None:
-                loads = terms.loads(rotations)
-            previous_gradient = gradient
-            gradient = system.residual(displacement, moved, extra(loads))
-            loads = None
-            if step is not None:
-                lbfgs.update(step, gradient - previous_gradient)
-            direction = lbfgs.direction(gradient)
-            slope = 2.0 * np.vdot(gradient, direction)
-            # Backtracking to Armijo's sufficient decrease. The unaccelerated step
-            # (length 1 without history) always passes it, so only an accelerated
-            # direction can trip this safeguard.
-            length = 1.0
-            while True:
-                candidate = displacement + length * direction
-                candidate_rotations, candidate_energy = local_step(candidate, rotations)
-                sufficient = candidate_energy <= energy + _ARMIJO * length * slope
-                if sufficient or length <= _SHORTEST_STEP:
-                    break
-                length *= 0.5
-            if candidate_energy > energy:
-                positions[unknown] = rest + displacement  # no descent left but rounding
-                break
-            iterations += 1
-            step = candidate - displacement
-            displacement, rotations, energy = candidate, candidate_rotations, candidate_energy
-            history.append(energy)
-            if self.tolerance > 0 and history[-2] - energy <= self.tolerance * abs(history[-2]):
-                break
-        self._previous = (displacement, rotations)
-        self.stats.iterations = iterations
-        self.stats.energy_history = history
-        self.stats.energy = history[-1]
-
-    def _harmonic_rotations(self, targets):
-        """Rotations of the active cells for the harmonic initial guess, (9, cells) component-major.
-
-        Each connected handle group's best rotation (Kabsch: closest rotation to
-        Σ (u − ū)(v − v̄)ᵀ) becomes a rotation vector on its vertices; anchors and
-        fixed vertices carry zero; the factored ARAP system, which is the
-        Laplacian with exactly these boundary values, interpolates it
-        harmonically over the unknowns [Zayer et al. 2005].
-        """
-        groups = self._handle_groups
-        count = groups.max() + 1 if len(groups) else 0
-        sizes = np.bincount(groups, minlength=count)[:, None]
-        rest = self.rest[self.handles]
-        rest_centered = rest - (scatter_sum(groups, rest, count) / sizes)[groups]
-        target_centered = targets - (scatter_sum(groups, targets, count) / sizes)[groups]
-        outer = target_centered[:, :, None] * rest_centered[:, None, :]
-        group_rotations = closest_rotations(scatter_sum(groups, outer, count))
-        handle_vectors = vector_from_rotation(group_rotations)[groups]
-        vectors = np.zeros_like(self.rest)
-        vectors[self.handles] = handle_vectors
-        vectors[self.unknown] = self._arap.solve(handle_vectors)
-        return to_components(rotation_from_vector(vectors[self._arap_terms.active]))
-
-    def _soft_penalty_energy(self, positions, targets):
-        if self.constraints == "hard":
-            return 0.0
-        anchors = self._soft_anchors
-        gap = np.concatenate(
-            [positions[anchors] - self.rest[anchors], positions[self.handles] - targets]
+def _check_option_names(keywords):
+    unknown = sorted(set(keywords) - _OPTION_NAMES)
+    if unknown:
+        raise ValueError(
+            f"unknown option(s) {', '.join(unknown)}: "
+            f"expected some of {', '.join(sorted(_OPTION_NAMES))}"
         )
-        return self.soft_weight**2 * float((gap**2).sum())

@@ -5,7 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from laplace_addon.core import LaplacianDeformer, deformer
+from laplace_addon.core import LaplacianDeformer, affine
 from laplace_addon.core.affine import motion_basis, motion_coordinates, transformed
 from tests.meshes import rotation, tube
 
@@ -86,7 +86,8 @@ def test_affine_responses_replace_every_solve_after_bind(tube_with_groups, metho
     case = tube_with_groups
     bound = bind(case, method)
     solves = []
-    systems = [bound._naive] + ([bound._lse] if method == "lse" else [])
+    solver = bound._solver
+    systems = [solver.system] if method == "naive" else [solver.naive.system, solver.system]
     for system in systems:
         original = system.factorization.solve
         monkeypatch.setattr(
@@ -125,7 +126,7 @@ def test_moving_only_one_group_moves_the_others_handles_not_at_all(tube_with_gro
 
 def test_beyond_the_memory_budget_deform_affine_solves_instead(tube_with_groups, monkeypatch):
     case = tube_with_groups
-    monkeypatch.setattr(deformer, "AFFINE_RESPONSE_BYTES", 0)
+    monkeypatch.setattr(affine, "AFFINE_RESPONSE_BYTES", 0)
     bound = bind(case, "lse")
     assert bound.stats.affine_responses == 0
     transforms = random_transforms(3, seed=7)

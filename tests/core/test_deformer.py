@@ -1,33 +1,18 @@
-"""LaplacianDeformer: invariants, exact constraints, libigl agreement, the report's limitation."""
+"""LaplacianDeformer: every method's invariants, exact constraints, roles, options and stats."""
 
-import igl
 import numpy as np
 import pytest
 
-from laplace_addon.core import LaplacianDeformer, arap, cotangent_laplacian, row_normalized
+from laplace_addon.core import DeformOptions, LaplacianDeformer
 from tests.meshes import (
     diagonal,
-    grid,
-    icosphere,
     read_botsch_case,
-    read_shared_mesh,
-    rotation,
     tube,
+    twisted_targets,
 )
 
 METHODS = ["naive", "lse", "arap"]
 CONSTRAINTS = ["hard", "soft"]
-
-
-@pytest.fixture(scope="module")
-def small_tube():
-    vertices, faces, index = tube(rings=16, segments=10, height=5.0)
-    return vertices, faces, index[0], index[-1]
-
-
-def twisted_targets(vertices, handles, degrees=45.0, shift=(0.3, 0.0, 0.5)):
-    center = vertices[handles].mean(axis=0)
-    return (vertices[handles] - center) @ rotation([0, 0, 1], degrees).T + center + shift
 
 
 @pytest.mark.parametrize("constraints", CONSTRAINTS)
@@ -68,78 +53,6 @@ def test_translating_every_constraint_translates_the_mesh(small_tube, method, co
     assert abs(moved - (vertices + shift)).max() <= 1e-9 * diagonal(vertices)
 
 
-def test_arap_converges_to_a_rigid_rotation_of_every_constraint():
-    vertices, faces = icosphere(2)
-    constrained = np.flatnonzero(np.abs(vertices[:, 2]) > 0.8)
-    turn = rotation([1, 2, 0.5], 70)
-    expected = vertices @ turn.T
-    deformer = LaplacianDeformer(
-        vertices, faces, [], constrained, method="arap", max_iterations=500, tolerance=1e-14
-    )
-    moved = deformer.deform(expected[constrained])
-    assert abs(moved - expected).max() <= 1e-6 * diagonal(vertices)
-
-
-@pytest.mark.parametrize("lbfgs_memory", [0, 5])
-@pytest.mark.parametrize("initial_guess", ["rest", "harmonic"])
-def test_arap_energy_never_increases(small_tube, initial_guess, lbfgs_memory):
-    vertices, faces, anchors, handles = small_tube
-    deformer = LaplacianDeformer(
-        vertices,
-        faces,
-        anchors,
-        handles,
-        method="arap",
-        max_iterations=40,
-        tolerance=0,
-        initial_guess=initial_guess,
-        lbfgs_memory=lbfgs_memory,
-    )
-    deformer.deform(twisted_targets(vertices, handles, degrees=120))
-    history = np.array(deformer.stats.energy_history)
-    assert (np.diff(history) <= 1e-12 * history[0]).all()
-    assert history[-1] < history[0]
-    # With tolerance 0 it stops early only where no descent is left but rounding.
-    assert len(history) == 41 or history[-2] - history[-1] <= 1e-8 * history[0]
-
-
-def test_harmonic_initial_guess_starts_near_the_arap_minimum(small_tube):
-    vertices, faces, anchors, handles = small_tube
-    targets = twisted_targets(vertices, handles, degrees=120)
-    first_energy = {}
-    for guess in ("rest", "harmonic"):
-        deformer = LaplacianDeformer(
-            vertices, faces, anchors, handles, method="arap", max_iterations=1, initial_guess=guess
-        )
-        deformer.deform(targets)
-        first_energy[guess] = deformer.stats.energy_history[0]
-    assert first_energy["harmonic"] < 0.2 * first_energy["rest"]
-
-
-def test_arap_tolerance_stops_early_and_warm_start_keeps_converging(small_tube):
-    vertices, faces, anchors, handles = small_tube
-    deformer = LaplacianDeformer(
-        vertices, faces, anchors, handles, method="arap", max_iterations=200, tolerance=1e-3
-    )
-    targets = twisted_targets(vertices, handles, degrees=90)
-    deformer.deform(targets)
-    first = deformer.stats
-    assert 1 <= first.iterations < 200
-    energy_after_first = first.energy
-    deformer.deform(targets)
-    assert deformer.stats.energy <= energy_after_first
-
-
-def test_arap_without_warm_start_is_reproducible(small_tube):
-    vertices, faces, anchors, handles = small_tube
-    deformer = LaplacianDeformer(vertices, faces, anchors, handles, method="arap")
-    targets = twisted_targets(vertices, handles, degrees=90)
-    first = deformer.deform(targets, warm_start=False)
-    deformer.deform(twisted_targets(vertices, handles, degrees=10))
-    again = deformer.deform(targets, warm_start=False)
-    np.testing.assert_array_equal(first, again)
-
-
 @pytest.mark.parametrize("method", METHODS)
 def test_ten_handle_targets_cost_no_factorization_beyond_bind(small_tube, method):
     vertices, faces, anchors, handles = small_tube
@@ -151,38 +64,6 @@ def test_ten_handle_targets_cost_no_factorization_beyond_bind(small_tube, method
         deformer.deform(twisted_targets(vertices, handles, degrees=degrees))
     assert deformer.stats.factorizations == expected
     assert deformer.stats.deform_calls == 10
-
-
-def test_lse_without_scale_correction_is_one_factorization(small_tube):
-    vertices, faces, anchors, handles = small_tube
-    deformer = LaplacianDeformer(
-        vertices, faces, anchors, handles, method="lse", scale_correction=False
-    )
-    for degrees in np.linspace(0, 90, 10):
-        deformer.deform(twisted_targets(vertices, handles, degrees=degrees))
-    assert deformer.stats.factorizations == 1
-
-
-def test_soft_constraints_solve_the_reports_augmented_system():
-    vertices, faces = grid(7, 7, bump=0.2)
-    anchors = np.arange(7)
-    handles = np.arange(42, 49)
-    weight = 3.0
-    targets = vertices[handles] + [0.0, 0.2, 0.4]
-    deformer = LaplacianDeformer(
-        vertices, faces, anchors, handles, method="naive", constraints="soft", soft_weight=weight
-    )
-    moved = deformer.deform(targets)
-    # L̃ = [L̄; w I_C] and the right-hand side (Δ | w U′), solved by dense least squares.
-    normalized = row_normalized(cotangent_laplacian(vertices, faces)).toarray()
-    constrained = np.concatenate([anchors, handles])
-    selector = np.zeros((len(constrained), len(vertices)))
-    selector[np.arange(len(constrained)), constrained] = weight
-    augmented = np.vstack([normalized, selector])
-    rhs = np.vstack([normalized @ vertices, weight * np.vstack([vertices[anchors], targets])])
-    expected = np.linalg.lstsq(augmented, rhs, rcond=None)[0]
-    assert abs(moved - expected).max() <= 1e-9
-    assert deformer.stats.max_residual > 1e-6, "soft constraints are approximate"
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -228,129 +109,6 @@ def test_botsch_sorkine_roi_from_sel_labels_matches_anchoring_the_outside():
     assert abs(by_roi - by_anchors).max() <= 1e-9 * diagonal(vertices)
 
 
-def rigid_rotation_errors(name, degrees, methods):
-    vertices, faces, labels, _ = read_botsch_case(name)
-    constrained = np.flatnonzero(labels != 1)
-    center = vertices.mean(axis=0)
-    expected = (vertices - center) @ rotation([1, 0, 0], degrees).T + center
-    errors = {}
-    for label, options in methods.items():
-        deformer = LaplacianDeformer(vertices, faces, [], constrained, **options)
-        moved = deformer.deform(expected[constrained])
-        errors[label] = abs(moved - expected).max() / diagonal(vertices)
-    return errors
-
-
-@pytest.mark.parametrize("degrees", [10, 20, 30])
-def test_lse_is_far_closer_than_naive_under_moderate_rotation_of_the_bar(degrees):
-    errors = rigid_rotation_errors(
-        "bar", degrees, {"naive": {"method": "naive"}, "lse": {"method": "lse"}}
-    )
-    # The report's limitation: δ keeps its rest orientation, so the rotated bar is
-    # distorted by over 1% of its size already at 10°, growing with the angle.
-    assert errors["naive"] > 1e-3 * degrees
-    assert errors["lse"] < errors["naive"] / 5
-
-
-@pytest.mark.parametrize("degrees", [20, 25])
-def test_scale_correction_stops_lse_shrinking_the_cactus_arms(degrees):
-    errors = rigid_rotation_errors(
-        "cactus",
-        degrees,
-        {
-            "naive": {"method": "naive"},
-            "linearized": {"method": "lse", "scale_correction": False},
-            "corrected": {"method": "lse"},
-        },
-    )
-    # Without the correction the linearized similarities shrink the arms until
-    # LSE is no better than naive; with it LSE is better than both by far.
-    assert errors["linearized"] > 0.95 * errors["naive"]
-    assert errors["corrected"] < 0.6 * errors["naive"]
-    assert errors["corrected"] < 0.6 * errors["linearized"]
-
-
-def libigl_arap(vertices, faces, fixed, fixed_positions, iterations):
-    data = igl.ARAPData()
-    data.energy = igl.ARAP_ENERGY_TYPE_SPOKES
-    data.max_iter = iterations
-    igl.arap_precomputation(vertices, faces, 3, fixed.astype(np.int32), data)
-    guess = vertices.copy()
-    guess[fixed] = fixed_positions
-    return igl.arap_solve(fixed_positions, data, guess)
-
-
-@pytest.mark.parametrize("name", ["bar", "cactus", "cylinder"])
-def test_arap_agrees_with_libigl_on_the_botsch_sorkine_cases(name, monkeypatch):
-    # libigl's local step is an exact SVD; with exact local steps the iterates match.
-    monkeypatch.setattr(arap, "_LOCAL_STEP_TOLERANCE", 1e-5)
-    vertices, faces, labels, matrix = read_botsch_case(name)
-    anchors, handles = np.flatnonzero(labels == 0), np.flatnonzero(labels == 2)
-    targets = vertices[handles] @ matrix[:3, :3].T + matrix[:3, 3]
-    iterations = 10
-    theirs = libigl_arap(
-        vertices,
-        faces,
-        np.concatenate([anchors, handles]),
-        np.vstack([vertices[anchors], targets]),
-        iterations,
-    )
-    # libigl's plain iteration: from the rest shape, no acceleration.
-    deformer = LaplacianDeformer(
-        vertices,
-        faces,
-        anchors,
-        handles,
-        method="arap",
-        max_iterations=iterations,
-        tolerance=0,
-        initial_guess="rest",
-        lbfgs_memory=0,
-        keep_negative_weights=True,
-    )
-    ours = deformer.deform(targets, warm_start=False)
-    assert deformer.stats.iterations == iterations
-    assert abs(ours - theirs).max() <= 1e-3 * diagonal(vertices)
-
-
-def test_one_newton_step_local_steps_converge_to_the_exact_local_steps_fixed_point(monkeypatch):
-    vertices, faces, labels, matrix = read_botsch_case("cactus")
-    anchors, handles = np.flatnonzero(labels == 0), np.flatnonzero(labels == 2)
-    targets = vertices[handles] @ matrix[:3, :3].T + matrix[:3, 3]
-
-    def converged():
-        return LaplacianDeformer(
-            vertices, faces, anchors, handles, method="arap", max_iterations=300, tolerance=0
-        ).deform(targets, warm_start=False)
-
-    one_step = converged()
-    monkeypatch.setattr(arap, "_LOCAL_STEP_TOLERANCE", 1e-5)
-    assert abs(one_step - converged()).max() <= 1e-5 * diagonal(vertices)
-
-
-@pytest.mark.parametrize("name", ["bar", "cactus"])
-def test_arap_error_after_k_iterations_is_no_worse_than_libigls(name):
-    vertices, faces, labels, _ = read_botsch_case(name)
-    constrained = np.flatnonzero(labels != 1)
-    center = vertices.mean(axis=0)
-    expected = (vertices - center) @ rotation([1, 0, 0], 40).T + center
-    for iterations in (1, 5, 20):
-        theirs = libigl_arap(vertices, faces, constrained, expected[constrained], iterations)
-        ours = LaplacianDeformer(
-            vertices,
-            faces,
-            [],
-            constrained,
-            method="arap",
-            max_iterations=iterations,
-            tolerance=0,
-            keep_negative_weights=True,
-        ).deform(expected[constrained], warm_start=False)
-        their_error = abs(theirs - expected).max()
-        our_error = abs(ours - expected).max()
-        assert our_error <= their_error * 1.001 + 1e-9 * diagonal(vertices)
-
-
 @pytest.mark.parametrize("method", METHODS)
 def test_anchors_without_handles_keep_the_rest_shape(small_tube, method):
     vertices, faces, anchors, _ = small_tube
@@ -374,57 +132,41 @@ def test_stats_describe_the_bind_and_the_latest_deform(small_tube):
     assert set(stats.as_dict()) >= {"factorizations", "bind_seconds", "iterations", "energy"}
 
 
-def test_arap_twists_a_tube_half_a_turn_in_one_deform():
-    vertices, faces, index = tube(rings=60, segments=16, height=10.0)
-    handles = index[-1]
-    targets = twisted_targets(vertices, handles, degrees=180, shift=(0.0, 0.0, 0.0))
-    deformer = LaplacianDeformer(vertices, faces, index[0], handles, method="arap")
-    moved = deformer.deform(targets)
-    middle = index[30, 0]
-    turned = np.degrees(
-        np.arctan2(moved[middle, 1], moved[middle, 0])
-        - np.arctan2(vertices[middle, 1], vertices[middle, 0])
+def test_options_and_keywords_bind_the_same_deformer(small_tube):
+    vertices, faces, anchors, handles = small_tube
+    targets = twisted_targets(vertices, handles)
+    options = DeformOptions(method="lse", weights="uniform")
+    by_options = LaplacianDeformer(vertices, faces, anchors, handles, options=options)
+    by_keywords = LaplacianDeformer(
+        vertices, faces, anchors, handles, method="lse", weights="uniform"
     )
-    assert 80 < turned % 360 < 100, "the twist spreads along the tube, half way at mid-height"
+    # The positional order before options existed: method, weights, roi, constraints, ...
+    by_position = LaplacianDeformer(vertices, faces, anchors, handles, "lse", "uniform")
+    assert by_options.options == by_keywords.options == by_position.options == options
+    expected = by_keywords.deform(targets)
+    np.testing.assert_array_equal(by_options.deform(targets), expected)
+    np.testing.assert_array_equal(by_position.deform(targets), expected)
+    assert by_position.method == "lse" and by_position.tolerance == options.tolerance
 
 
-@pytest.mark.parametrize("name", ["libigl_bunny.off", "libigl_decimated-knight.off"])
-def test_arap_keeps_real_meshes_with_obtuse_triangles_at_rest(name):
-    # These meshes have cells whose rest covariance is indefinite with the raw
-    # cotangent weights; without rest-stable weights ARAP drifts from rest.
-    vertices, faces = read_shared_mesh(name)
-    anchors, handles = obtuse_mesh_constraints(vertices)
-    deformer = LaplacianDeformer(
-        vertices, faces, anchors, handles, method="arap", keep_negative_weights=True
-    )
-    assert deformer.stats.clamped_weights > 0
-    lifted = deformer.deform(vertices[handles] + [0.0, 0.05 * diagonal(vertices), 0.0])
-    assert abs(lifted - vertices).max() > 0.01 * diagonal(vertices)
-    # A tiny motion barely moves the mesh: rest is a fixed point of the iteration.
-    nudged = deformer.deform(vertices[handles] + 1e-9 * diagonal(vertices), warm_start=False)
-    assert abs(nudged - vertices).max() <= 1e-7 * diagonal(vertices)
-    # Handles back at rest after a drag: exactly the rest shape, warm start or not.
-    np.testing.assert_array_equal(deformer.deform(vertices[handles]), vertices)
+def test_keywords_apply_on_top_of_options(small_tube):
+    vertices, faces, anchors, handles = small_tube
+    options = DeformOptions(method="naive", weights="uniform")
+    bound = LaplacianDeformer(vertices, faces, anchors, handles, options=options, method="lse")
+    assert bound.options == options.replace(method="lse")
+    assert bound.stats.method == "lse" and bound.stats.weights == "uniform"
 
 
-def obtuse_mesh_constraints(vertices):
-    height = vertices[:, 1]
-    low, high = np.quantile(height, [0.1, 0.9])
-    return np.flatnonzero(height < low), np.flatnonzero(height > high)
-
-
-@pytest.mark.parametrize("name", ["libigl_bunny.off", "libigl_camelhead.off"])
-def test_arap_does_not_slide_away_from_rest_on_meshes_with_obtuse_triangles(name):
-    # With negative weights the rest shape is a saddle of the ARAP energy: a small
-    # move of the handles let the bunny slide 3.6x and the camel head 14x as far.
-    vertices, faces = read_shared_mesh(name)
-    anchors, handles = obtuse_mesh_constraints(vertices)
-    move = 1e-3 * diagonal(vertices)
-    targets = vertices[handles] + [0.0, 0.0, move]
-    deformer = LaplacianDeformer(vertices, faces, anchors, handles, method="arap")
-    assert deformer.stats.clamped_weights == (deformer.edge_weights < 0).sum() > 0
-
-    moved = deformer.deform(targets, warm_start=False)
-
-    assert abs(moved - vertices).max() <= 1.05 * move
-    assert deformer.stats.energy >= 0.0
+@pytest.mark.parametrize(
+    ("arguments", "keywords", "message"),
+    [
+        ((), {"colour": "red"}, "unknown option.*colour"),
+        ((), {"options": {"method": "lse"}}, "options must be a DeformOptions"),
+        (("arap",), {"method": "lse"}, "method both by position and by keyword"),
+        (("arap",) * 15, {}, "at most 18 positional arguments"),
+    ],
+)
+def test_bad_option_arguments_are_value_errors(small_tube, arguments, keywords, message):
+    vertices, faces, anchors, handles = small_tube
+    with pytest.raises(ValueError, match=message):
+        LaplacianDeformer(vertices, faces, anchors, handles, *arguments, **keywords)

@@ -1,13 +1,15 @@
-"""LSE solved by block PCG (``lse_solver="iterative"``) against the direct factor."""
+"""LSE (methods/lse.py): the scale correction, the rotation invariance naive lacks, and the
+block-PCG solver (``lse_solver="iterative"``) against the direct factor."""
 
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from laplace_addon.core import LaplacianDeformer, deformer
+from laplace_addon.core import LaplacianDeformer, affine
+from laplace_addon.core.methods import lse
 from tests.core.test_affine import random_transforms
-from tests.meshes import diagonal, read_botsch_case, rotation, tube
+from tests.meshes import diagonal, read_botsch_case, rotation, tube, twisted_targets
 
 CONSTRAINTS = ["hard", "soft"]
 # What the solver's relative residual of 1e-12 gives on meshes this small.
@@ -129,12 +131,12 @@ def test_auto_solves_iteratively_from_the_threshold_of_unknown_vertices(grouped_
     case = grouped_tube
     unknowns = len(case.vertices) - len(case.anchors) - len(case.handles)
     assert bind(case, "auto").stats.lse_solver == "direct"  # far below the real threshold
-    monkeypatch.setattr(deformer, "LSE_ITERATIVE_FROM", unknowns)
+    monkeypatch.setattr(lse, "LSE_ITERATIVE_FROM", unknowns)
     assert bind(case, "auto").stats.lse_solver == "iterative"
-    monkeypatch.setattr(deformer, "LSE_ITERATIVE_FROM", unknowns + 1)
+    monkeypatch.setattr(lse, "LSE_ITERATIVE_FROM", unknowns + 1)
     assert bind(case, "auto").stats.lse_solver == "direct"
     # The region of interest, not the mesh, is what counts.
-    monkeypatch.setattr(deformer, "LSE_ITERATIVE_FROM", unknowns)
+    monkeypatch.setattr(lse, "LSE_ITERATIVE_FROM", unknowns)
     roi = np.arange(len(case.vertices) // 2)
     assert bind(case, "auto", roi=roi).stats.lse_solver == "direct"
 
@@ -144,9 +146,9 @@ def test_auto_solves_directly_when_the_affine_responses_would_not_be_kept(
 ):
     # Every update of such a binding is a solve: a back-substitution, not CG.
     case = grouped_tube
-    monkeypatch.setattr(deformer, "LSE_ITERATIVE_FROM", 1)
+    monkeypatch.setattr(lse, "LSE_ITERATIVE_FROM", 1)
     assert bind(case, "auto").stats.lse_solver == "iterative"
-    monkeypatch.setattr(deformer, "AFFINE_RESPONSE_BYTES", 1024)
+    monkeypatch.setattr(affine, "AFFINE_RESPONSE_BYTES", 1024)
     bound = bind(case, "auto")
     assert bound.stats.lse_solver == "direct" and bound.stats.affine_responses == 0
     # Without groups there are no responses to keep: every deform solves either way.
@@ -173,7 +175,7 @@ def test_unknown_lse_solver_values_raise(grouped_tube, value):
 
 def test_no_convergence_within_the_cap_raises(grouped_tube, monkeypatch):
     case = grouped_tube
-    monkeypatch.setattr(deformer, "LSE_MAX_ITERATIONS", 3)
+    monkeypatch.setattr(lse, "LSE_MAX_ITERATIONS", 3)
     with pytest.raises(ValueError, match="did not converge in 3 iterations"):
         bind(case, "iterative")  # the affine responses are solved at bind
     solver = LaplacianDeformer(
@@ -185,7 +187,7 @@ def test_no_convergence_within_the_cap_raises(grouped_tube, monkeypatch):
 
 def test_the_naive_responses_lay_out_as_lse_responses_one_axis_at_a_time():
     naive = np.random.default_rng(0).standard_normal((5, 8))  # 5 unknowns, 2 groups
-    guess = deformer._per_axis_responses(naive, 2)
+    guess = lse.per_axis_responses(naive, 2)
     assert guess.shape == (15, 24)
     for group in range(2):
         for axis in range(3):
@@ -197,9 +199,61 @@ def test_the_naive_responses_lay_out_as_lse_responses_one_axis_at_a_time():
 
 def test_the_naive_responses_start_the_bind_closer_than_zero(grouped_tube, monkeypatch):
     guessed = bind(grouped_tube, "iterative")
-    monkeypatch.setattr(deformer, "_per_axis_responses", lambda responses, count: None)
+    monkeypatch.setattr(lse, "per_axis_responses", lambda responses, count: None)
     from_zero = bind(grouped_tube, "iterative")
     assert 0 < guessed.stats.bind_cg_iterations < from_zero.stats.bind_cg_iterations
     size = diagonal(grouped_tube.vertices)
     moved, transforms = guessed.deform_affine(grouped_tube.transforms), grouped_tube.transforms
     assert np.abs(moved - from_zero.deform_affine(transforms)).max() <= AGREEMENT * size
+
+
+def test_lse_without_scale_correction_is_one_factorization(small_tube):
+    vertices, faces, anchors, handles = small_tube
+    deformer = LaplacianDeformer(
+        vertices, faces, anchors, handles, method="lse", scale_correction=False
+    )
+    for degrees in np.linspace(0, 90, 10):
+        deformer.deform(twisted_targets(vertices, handles, degrees=degrees))
+    assert deformer.stats.factorizations == 1
+
+
+def rigid_rotation_errors(name, degrees, methods):
+    vertices, faces, labels, _ = read_botsch_case(name)
+    constrained = np.flatnonzero(labels != 1)
+    center = vertices.mean(axis=0)
+    expected = (vertices - center) @ rotation([1, 0, 0], degrees).T + center
+    errors = {}
+    for label, options in methods.items():
+        deformer = LaplacianDeformer(vertices, faces, [], constrained, **options)
+        moved = deformer.deform(expected[constrained])
+        errors[label] = abs(moved - expected).max() / diagonal(vertices)
+    return errors
+
+
+@pytest.mark.parametrize("degrees", [10, 20, 30])
+def test_lse_is_far_closer_than_naive_under_moderate_rotation_of_the_bar(degrees):
+    errors = rigid_rotation_errors(
+        "bar", degrees, {"naive": {"method": "naive"}, "lse": {"method": "lse"}}
+    )
+    # The report's limitation: δ keeps its rest orientation, so the rotated bar is
+    # distorted by over 1% of its size already at 10°, growing with the angle.
+    assert errors["naive"] > 1e-3 * degrees
+    assert errors["lse"] < errors["naive"] / 5
+
+
+@pytest.mark.parametrize("degrees", [20, 25])
+def test_scale_correction_stops_lse_shrinking_the_cactus_arms(degrees):
+    errors = rigid_rotation_errors(
+        "cactus",
+        degrees,
+        {
+            "naive": {"method": "naive"},
+            "linearized": {"method": "lse", "scale_correction": False},
+            "corrected": {"method": "lse"},
+        },
+    )
+    # Without the correction the linearized similarities shrink the arms until
+    # LSE is no better than naive; with it LSE is better than both by far.
+    assert errors["linearized"] > 0.95 * errors["naive"]
+    assert errors["corrected"] < 0.6 * errors["naive"]
+    assert errors["corrected"] < 0.6 * errors["linearized"]

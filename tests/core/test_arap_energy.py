@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from laplace_addon.core.arap import ArapTerms, rest_stable_weights
+from laplace_addon.core.arap_energy import ArapTerms, rest_stable_weights
 from laplace_addon.core.laplacian import cotangent_edge_weights
 from laplace_addon.core.rotations import from_components, rotation_from_vector, to_components
 from tests.meshes import read_shared_mesh, tube

@@ -1,0 +1,48 @@
+"""L-BFGS directions with a factored system as the initial inverse Hessian.
+
+    direction = −H_k r,   H_0 = Q⁻¹ (one back-substitution)
+
+The two-loop recursion of [Nocedal 1980] over the last m pairs (s, y) of steps
+and gradient changes, started from the factor's inverse instead of a scalar
+multiple of the identity. ARAP (methods/arap.py) uses it so that its first
+direction is exactly a local/global step [Liu, Bouaziz and Kavan 2017].
+
+Inputs: gradients and steps are (u, 3) float64 arrays (any shape the inverse
+accepts; inner products are over all entries).
+"""
+
+import numpy as np
+
+
+class Lbfgs:
+    """L-BFGS directions [Nocedal 1980] with the factored system as initial inverse Hessian.
+
+    For fixed rotations the ARAP energy is quadratic in the unknowns with
+    Hessian 2Q, so the initial direction −Q⁻¹ r (r = ½∇E) is exactly the
+    local/global step [Liu, Bouaziz and Kavan 2017]; the last `memory` pairs of
+    steps s and gradient changes y correct it for how the rotations move with
+    the positions. Pairs without positive curvature are skipped, which keeps
+    every direction a descent direction.
+    """
+
+    def __init__(self, memory, inverse):
+        self.memory = memory
+        self.inverse = inverse
+        self.pairs = []
+
+    def direction(self, gradient):
+        q = gradient.copy()
+        alphas = []
+        for step, change, rho in reversed(self.pairs):
+            alphas.append(rho * np.vdot(step, q))
+            q -= alphas[-1] * change
+        direction = self.inverse(q)
+        for (step, change, rho), alpha in zip(self.pairs, reversed(alphas), strict=True):
+            direction += (alpha - rho * np.vdot(change, direction)) * step
+        return -direction
+
+    def update(self, step, change):
+        curvature = np.vdot(step, change)
+        if self.memory and curvature > 1e-10 * np.linalg.norm(step) * np.linalg.norm(change):
+            self.pairs.append((step, change, 1.0 / curvature))
+            del self.pairs[: -self.memory]

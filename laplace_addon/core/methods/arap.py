@@ -1,0 +1,188 @@
+"""As-Rigid-As-Possible surface modeling [Sorkine and Alexa 2007].
+
+    E(V′) = min_R Σ_i Σ_{j ∈ N(i)} w_ij ‖(v′_i − v′_j) − R_i (v_i − v_j)‖²
+
+(the energy and its local and global steps: arap_energy.py). Minimized over
+the unknowns by local/global iterations on the factored cotangent Laplacian,
+accelerated by L-BFGS with that factor as its initial inverse Hessian
+(lbfgs.py: an unaccelerated step is exactly a local/global iteration), with
+Armijo backtracking, and warm-started from the previous result. A cold start
+begins from the harmonic guess (each handle group's best rotation,
+interpolated over the mesh [Zayer et al. 2005]) or the rest shape.
+
+Negative cotangent weights are raised to zero unless ``keep_negative_weights``
+(arap_energy.py says why).
+
+Inputs: a ``Problem``; ``deform`` takes the (h, 3) handle targets and
+returns the (u, 3) displacement of the unknowns; ``stats`` gets the
+iterations and the energy history.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from ..arap_energy import ArapTerms, rest_stable_weights
+from ..laplacian import laplacian_from_edges
+from ..lbfgs import Lbfgs
+from ..rotations import closest_rotations, rotation_from_vector, to_components, vector_from_rotation
+from ..scatter import scatter_sum
+from ..systems import build_system
+
+# The line search: Armijo's sufficient-decrease fraction, and the shortest
+# step tried before the iteration stops as converged to rounding.
+_ARMIJO = 1e-4
+_SHORTEST_STEP = 1.0 / 64
+
+
+def connected_groups(members, edges, vertex_count):
+    """Label each vertex of `members` by its connected part of the subgraph they induce."""
+    inside = np.zeros(vertex_count, dtype=bool)
+    inside[members] = True
+    kept = edges[inside[edges[:, 0]] & inside[edges[:, 1]]]
+    graph = sp.csr_matrix(
+        (np.ones(len(kept)), (kept[:, 0], kept[:, 1])), (vertex_count, vertex_count)
+    )
+    _, labels = connected_components(graph, directed=False)
+    _, groups = np.unique(labels[members], return_inverse=True)
+    return groups
+
+
+class ArapSolver:
+    """The factored ARAP Laplacian and the energy's terms; warm-starts from the last result."""
+
+    def __init__(self, problem, stats):
+        self.problem = problem
+        self.stats = stats
+        options = problem.options
+        rest, edges = problem.rest, problem.edges
+        weights = problem.edge_weights
+        if options.weights == "cotangent" and options.keep_negative_weights:
+            weights = rest_stable_weights(rest, edges, weights)
+        elif options.weights == "cotangent":
+            weights = np.maximum(weights, 0.0)
+        stats.clamped_weights = int((weights != problem.edge_weights).sum())
+        laplacian = laplacian_from_edges(edges, weights, len(rest))
+        self.terms = ArapTerms(rest, edges, weights, problem.near_unknown, problem.unknown)
+        self.rest_load = (laplacian @ rest)[problem.unknown]
+        self.system = build_system(problem, stats, 1, quadratic=laplacian, keep_matrix=True)
+        self.unknown_rest = rest[problem.unknown]
+        self.handle_groups = connected_groups(problem.handles, edges, len(rest))
+        self.previous = None
+
+    def reset(self):
+        self.previous = None
+
+    def deform(self, targets, warm_start=True):
+        """Iterate from the warm start or the first guess."""
+        problem, options = self.problem, self.problem.options
+        terms, unknown, system = self.terms, problem.unknown, self.system
+        rest = self.unknown_rest
+        moved = targets - problem.rest[problem.handles]
+        positions = problem.rest.copy()
+        positions[problem.handles] = targets
+
+        def extra(loads):
+            return terms.right_hand_side(loads) - self.rest_load
+
+        def local_step(displacement, previous):
+            """E(V′) = min_R E(V′, R) at the displacement d, and its rotations."""
+            positions[unknown] = rest + displacement
+            rotations, energy = terms.local_step(positions, previous)
+            return rotations, energy + self._soft_penalty_energy(positions, targets)
+
+        loads = None
+        if warm_start and self.previous is not None:
+            # The previous rotations are the local step of the previous positions;
+            # only the cells at the moved handles are off, and the first step
+            # starts from them as it would from fresh ones, one local step cheaper.
+            # Their loads give both the energy here and the first gradient.
+            displacement, rotations = self.previous
+            positions[unknown] = rest + displacement
+            loads = terms.loads(rotations)
+            energy = terms.energy(positions, loads) + self._soft_penalty_energy(positions, targets)
+        else:
+            rotations = None
+            displacement = np.zeros_like(rest)
+            if options.initial_guess == "harmonic":
+                rotations = self._harmonic_rotations(targets)
+                displacement = system.solve(moved, extra(terms.loads(rotations)))
+            rotations, energy = local_step(displacement, rotations)
+        history = [energy]
+        # The energy is a difference of O(scale) terms: below this it is rounding.
+        # (It can be negative: cotangent weights of obtuse angles are.)
+        floor = 1e-13 * terms.energy_scale
+        lbfgs = Lbfgs(options.lbfgs_memory, system.factorization.solve)
+        gradient = step = None
+        iterations = 0
+        while iterations < options.max_iterations and abs(history[-1]) > floor:
+            # Half the gradient at d, by the envelope theorem that of E(·, R) for
+            # the rotations of d: Q d − the load of the handles and of R.
+            if loads is None:
+                loads = terms.loads(rotations)
+            previous_gradient = gradient
+            gradient = system.residual(displacement, moved, extra(loads))
+            loads = None
+            if step is not None:
+                lbfgs.update(step, gradient - previous_gradient)
+            direction = lbfgs.direction(gradient)
+            slope = 2.0 * np.vdot(gradient, direction)
+            # Backtracking to Armijo's sufficient decrease. The unaccelerated step
+            # (length 1 without history) always passes it, so only an accelerated
+            # direction can trip this safeguard.
+            length = 1.0
+            while True:
+                candidate = displacement + length * direction
+                candidate_rotations, candidate_energy = local_step(candidate, rotations)
+                sufficient = candidate_energy <= energy + _ARMIJO * length * slope
+                if sufficient or length <= _SHORTEST_STEP:
+                    break
+                length *= 0.5
+            if candidate_energy > energy:
+                break  # no descent left but rounding
+            iterations += 1
+            step = candidate - displacement
+            displacement, rotations, energy = candidate, candidate_rotations, candidate_energy
+            history.append(energy)
+            if options.tolerance > 0 and history[-2] - energy <= options.tolerance * abs(
+                history[-2]
+            ):
+                break
+        self.previous = (displacement, rotations)
+        self.stats.iterations = iterations
+        self.stats.energy_history = history
+        self.stats.energy = history[-1]
+        return displacement
+
+    def _harmonic_rotations(self, targets):
+        """Rotations of the active cells for the harmonic initial guess, (9, cells) component-major.
+
+        Each connected handle group's best rotation (Kabsch: closest rotation to
+        Σ (u − ū)(v − v̄)ᵀ) becomes a rotation vector on its vertices; anchors and
+        fixed vertices carry zero; the factored ARAP system, which is the
+        Laplacian with exactly these boundary values, interpolates it
+        harmonically over the unknowns [Zayer et al. 2005].
+        """
+        problem, groups = self.problem, self.handle_groups
+        count = groups.max() + 1 if len(groups) else 0
+        sizes = np.bincount(groups, minlength=count)[:, None]
+        rest = problem.rest[problem.handles]
+        rest_centered = rest - (scatter_sum(groups, rest, count) / sizes)[groups]
+        target_centered = targets - (scatter_sum(groups, targets, count) / sizes)[groups]
+        outer = target_centered[:, :, None] * rest_centered[:, None, :]
+        group_rotations = closest_rotations(scatter_sum(groups, outer, count))
+        handle_vectors = vector_from_rotation(group_rotations)[groups]
+        vectors = np.zeros_like(problem.rest)
+        vectors[problem.handles] = handle_vectors
+        vectors[problem.unknown] = self.system.solve(handle_vectors)
+        return to_components(rotation_from_vector(vectors[self.terms.active]))
+
+    def _soft_penalty_energy(self, positions, targets):
+        problem = self.problem
+        if problem.options.constraints == "hard":
+            return 0.0
+        anchors = problem.soft_anchors
+        gap = np.concatenate(
+            [positions[anchors] - problem.rest[anchors], positions[problem.handles] - targets]
+        )
+        return problem.options.soft_weight**2 * float((gap**2).sum())
