@@ -3,7 +3,7 @@ PYTHON ?= python3.11
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: test lint format clean bench
+.PHONY: test test-fast lint format clean bench
 
 $(VENV)/.installed: requirements-test.txt
 	$(PYTHON) -m venv $(VENV)
@@ -11,12 +11,16 @@ $(VENV)/.installed: requirements-test.txt
 	$(PY) -m pip install --quiet -r requirements-test.txt
 	touch $@
 
-## test: create .venv (Python 3.11, pinned bpy/scipy/cholespy/libigl), lint, check formatting,
-## run the whole suite
+## test: create .venv (Python 3.11; bpy, cholespy and libigl pinned, numpy and scipy as
+## bpy allows), lint, check formatting, run the whole suite
 test: $(VENV)/.installed
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
 	$(PY) -m pytest
+
+## test-fast: the inner loop: the suite without the tests marked slow (lint with `make lint`)
+test-fast: $(VENV)/.installed
+	$(PY) -m pytest -q -m "not slow"
 
 ## bench: the benchmark against Blender's Laplacian Deform and libigl (README "Benchmark");
 ## BENCH_ARGS=--quick for a short run

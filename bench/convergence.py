@@ -25,11 +25,12 @@ import igl
 import numpy as np
 import scipy.sparse as sp
 
-from laplace_addon.cli.selection_files import read_def, read_sel
 from laplace_addon.core import LaplacianDeformer
+from laplace_addon.io import transforms
+from laplace_addon.io.selection_files import read_def, read_sel
 
 from .libigl_arap import precomputation
-from .meshes import SHARED_MESHES, apply_transform, read_off
+from .meshes import SHARED_MESHES, read_off
 
 MODELS = ("bar", "cactus")
 QUICK_MODELS = ("bar",)
@@ -117,7 +118,7 @@ def compare(name, problem, quick=False):
     constrained = np.flatnonzero(status != 1)
     diagonal = float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0)))
     if problem == "rigid":
-        answer = apply_transform(motion, vertices)
+        answer = transforms.apply_affine(motion, vertices)
         targets = answer[constrained]
         anchors, handles = np.empty(0, dtype=np.int64), constrained
         measure_name = "RMS distance from the rigidly moved mesh / bounding-box diagonal"
@@ -127,7 +128,7 @@ def compare(name, problem, quick=False):
     else:
         moved = status == 2
         targets = vertices[constrained].copy()
-        targets[moved[constrained]] = apply_transform(motion, vertices[status == 2])
+        targets[moved[constrained]] = transforms.apply_affine(motion, vertices[status == 2])
         anchors, handles = np.flatnonzero(status == 0), np.flatnonzero(status == 2)
         energy = SpokesEnergy(vertices, triangles)
         start = vertices.copy()

@@ -27,6 +27,8 @@ import pathlib
 
 import numpy as np
 
+from laplace_addon.io import transforms
+
 TUBE_RADIUS = 1.0
 TUBE_HEIGHT = 10.0
 SHARED_MESHES = pathlib.Path(__file__).resolve().parent.parent.parent / "shared" / "meshes"
@@ -60,26 +62,12 @@ class Case:
     @property
     def targets(self):
         """(h, 3) handle positions after the motion."""
-        return apply_transform(self.motion, self.vertices[self.handle])
-
-
-def apply_transform(matrix, points):
-    """Points (k, 3) mapped by the 4×4 affine `matrix` (p' = M·[p, 1])."""
-    return points @ matrix[:3, :3].T + matrix[:3, 3]
+        return transforms.apply_affine(self.motion, self.vertices[self.handle])
 
 
 def rotation_about(axis, degrees, center, translation):
     """4×4 transform: rotate by `degrees` about `axis` through `center`, then translate."""
-    axis = np.asarray(axis, dtype=np.float64)
-    axis = axis / np.linalg.norm(axis)
-    angle = np.radians(degrees)
-    cross = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    # Rodrigues' formula.
-    rotation = np.eye(3) + np.sin(angle) * cross + (1.0 - np.cos(angle)) * cross @ cross
-    matrix = np.eye(4)
-    matrix[:3, :3] = rotation
-    matrix[:3, 3] = center - rotation @ center + np.asarray(translation, dtype=np.float64)
-    return matrix
+    return transforms.translation(translation) @ transforms.rotation_about(axis, degrees, center)
 
 
 def tube_grid(vertex_count):

@@ -23,13 +23,12 @@ import json
 import sys
 from pathlib import Path
 
-import bpy
 import numpy as np
 
-from laplace_addon.cli import transforms
-from laplace_addon.cli.obj_text import read_obj
-from laplace_addon.cli.selection_files import read_def, read_sel
 from laplace_addon.core import LaplacianDeformer
+from laplace_addon.io import transforms
+from laplace_addon.io.obj_text import read_obj
+from laplace_addon.io.selection_files import read_def, read_sel
 
 from . import render
 
@@ -59,7 +58,7 @@ def run_case(meshes, case):
     vertices, triangles = mesh.vertices, mesh.triangles()
     selection = read_sel(meshes / f"botsch08_{case}.sel", len(vertices))
     motion = read_def(meshes / f"botsch08_{case}.def")
-    targets = transforms.apply(motion, vertices[selection.handle])
+    targets = transforms.apply_affine(motion, vertices[selection.handle])
     edges = edges_of(triangles)
     results = {}
     for method in METHODS:
@@ -93,23 +92,11 @@ def run_case(meshes, case):
 
 
 def render_case(case, vertices, triangles, selection, results, out, size=(360, 360)):
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    scene = bpy.context.scene
-    render.workbench(scene, *size)
-    scene.view_settings.view_transform = "Standard"
     shapes = {"rest": vertices, **{method: results[method][0] for method in METHODS}}
-    render.fit_camera(
-        scene, np.concatenate(list(shapes.values())), VIEWS[case], up=(0, 0, 1), margin=1.3
-    )
-    paths = []
-    for title, positions in shapes.items():
-        obj = render.mesh_object(scene, f"{case} {title}", positions, triangles)
-        render.color_roles(obj, selection.anchors, selection.handle)
-        text = render.camera_label(scene, f"{case}: {title}")
-        paths.append(render.render(scene, out / f"{case}_{title}.png"))
-        bpy.data.objects.remove(obj)
-        bpy.data.objects.remove(text)
-    return paths
+    return render.shapes_row(
+        case, shapes, triangles, selection.anchors, selection.handle, out,
+        VIEWS[case], up=(0, 0, 1), size=size,
+    )  # fmt: skip
 
 
 def markdown(rows):

@@ -21,6 +21,7 @@ about a point above the chin. The demo
 
 import argparse
 import json
+import subprocess
 import sys
 from pathlib import Path
 
@@ -28,10 +29,9 @@ import bpy
 import numpy as np
 
 from laplace_addon.blender import mesh_io
-from laplace_addon.cli import main as cli
-from laplace_addon.cli import transforms
-from laplace_addon.cli.mesh_files import quiet_output
 from laplace_addon.core import LaplacianDeformer
+from laplace_addon.io import transforms
+from laplace_addon.io.console import quiet_output
 
 from . import render, scenes
 
@@ -125,7 +125,7 @@ def main(argv=None):
     rest = mesh_io.read_positions(obj.data)
     triangles = mesh_io.loop_triangles(obj.data)
     motion = tilt(rest, arguments.degrees)
-    targets = transforms.apply(motion, rest[handle])
+    targets = transforms.apply_affine(motion, rest[handle])
     results, stats = {}, {}
     for method in METHODS:
         deformer = LaplacianDeformer(rest, triangles, anchors, handle, method=method)
@@ -146,11 +146,15 @@ def main(argv=None):
         + "\n".join(" ".join(f"{value:.9f}" for value in row) for row in motion)
         + "\n"
     )
-    code = cli.main(
-        ["deform", str(out / "suzanne.obj"), "-o", str(out / "suzanne_arap.obj"),
-         "--anchors", str(out / "anchors.txt"), "--handle", str(out / "handle.txt"),
-         "--def", str(out / "tilt.def")]
-    )  # fmt: skip
+    # As a user types it, in its own process: the samples import io, never the CLI.
+    sys.stdout.flush()
+    code = subprocess.run(
+        [sys.executable, "-m", "laplace_addon", "deform", str(out / "suzanne.obj"),
+         "-o", str(out / "suzanne_arap.obj"), "--anchors", str(out / "anchors.txt"),
+         "--handle", str(out / "handle.txt"), "--def", str(out / "tilt.def")],
+        cwd=Path(__file__).resolve().parents[1],
+        check=False,
+    ).returncode  # fmt: skip
     if code != 0:
         return code
 

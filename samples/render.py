@@ -9,7 +9,7 @@ import numpy as np
 from mathutils import Vector
 
 from laplace_addon.blender import mesh_io
-from laplace_addon.cli.mesh_files import quiet_output
+from laplace_addon.io.console import quiet_output
 
 # Point colours: free vertices grey, anchors blue, handles orange.
 FREE, ANCHOR, HANDLE = (0.72, 0.72, 0.72, 1.0), (0.25, 0.45, 0.85, 1.0), (0.95, 0.55, 0.15, 1.0)
@@ -230,3 +230,25 @@ def contact_sheet(rows, path, gap=6):
             y, x = r * (height + gap), c * (width + gap)
             sheet[y : y + height, x : x + width] = tile
     return write_png(sheet, path)
+
+
+def shapes_row(name, shapes, triangles, anchors, handle, out, direction, up, size):
+    """Render each of `shapes` ({title: (n, 3) positions}) alone, one camera framing them all.
+
+    Anchors and handle are coloured; each picture is ``out/{name}_{title}.png``
+    with ``name: title`` written at the bottom. Returns the paths in order.
+    """
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    workbench(scene, *size)
+    scene.view_settings.view_transform = "Standard"
+    fit_camera(scene, np.concatenate(list(shapes.values())), direction, up=up, margin=1.3)
+    paths = []
+    for title, positions in shapes.items():
+        obj = mesh_object(scene, f"{name} {title}", positions, triangles)
+        color_roles(obj, anchors, handle)
+        text = camera_label(scene, f"{name}: {title}")
+        paths.append(render(scene, out / f"{name}_{title}.png"))
+        bpy.data.objects.remove(obj)
+        bpy.data.objects.remove(text)
+    return paths

@@ -18,12 +18,11 @@ import dataclasses
 import sys
 from pathlib import Path
 
-import bpy
 import numpy as np
 
-from laplace_addon.cli import transforms
-from laplace_addon.cli.obj_text import read_obj
 from laplace_addon.core import LaplacianDeformer
+from laplace_addon.io import transforms
+from laplace_addon.io.obj_text import read_obj
 
 from . import render
 
@@ -60,7 +59,7 @@ def selection(vertices, figure):
 
 def deform_all(vertices, triangles, anchors, handle, motion):
     """{method: (positions, stats)} for the same edit."""
-    targets = transforms.apply(motion, vertices[handle])
+    targets = transforms.apply_affine(motion, vertices[handle])
     results = {}
     for method in METHODS:
         deformer = LaplacianDeformer(vertices, triangles, anchors, handle, method=method)
@@ -70,23 +69,10 @@ def deform_all(vertices, triangles, anchors, handle, motion):
 
 def render_row(name, vertices, triangles, anchors, handle, results, out, size=(400, 400)):
     """Render rest and each method with one camera that frames them all; returns the paths."""
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    scene = bpy.context.scene
-    render.workbench(scene, *size)
-    scene.view_settings.view_transform = "Standard"
     shapes = {"rest": vertices, **{method: results[method][0] for method in METHODS}}
-    render.fit_camera(
-        scene, np.concatenate(list(shapes.values())), (0, 0, -1), up=(0, 1, 0), margin=1.3
+    return render.shapes_row(
+        name, shapes, triangles, anchors, handle, out, (0, 0, -1), up=(0, 1, 0), size=size
     )
-    paths = []
-    for title, positions in shapes.items():
-        obj = render.mesh_object(scene, f"{name} {title}", positions, triangles)
-        render.color_roles(obj, anchors, handle)
-        text = render.camera_label(scene, f"{name}: {title}")
-        paths.append(render.render(scene, out / f"{name}_{title}.png"))
-        bpy.data.objects.remove(obj)
-        bpy.data.objects.remove(text)
-    return paths
 
 
 def main(argv=None):

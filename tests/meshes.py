@@ -8,6 +8,16 @@ import pytest
 SHARED_MESHES = pathlib.Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
 
 
+def obj_bytes(vertices, faces):
+    """OBJ text for (V, F), 1-based, with 17 significant digits so it reads back exactly."""
+    text = (("v %.17g %.17g %.17g\n" * len(vertices)) % tuple(np.ravel(vertices))).encode()
+    corners = np.asarray(faces) + 1
+    text += (
+        ("f" + " %d" * corners.shape[1] + "\n") * len(corners) % tuple(corners.ravel())
+    ).encode()
+    return text
+
+
 def shared_mesh_path(name):
     """Path of a file in ../shared/meshes; skips the test with a reason when it is absent."""
     path = SHARED_MESHES / name

@@ -5,8 +5,6 @@ recomputed from the raw numbers it holds. Nothing here asserts a speed."""
 import json
 import pathlib
 import statistics
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -16,8 +14,9 @@ pytest.importorskip("igl", reason="the benchmark compares with libigl")
 
 from bench import report
 from bench import run as bench_run
+from tests.subprocesses import run_python
 
-pytestmark = pytest.mark.blender
+pytestmark = [pytest.mark.blender, pytest.mark.slow]  # one quick benchmark run: ~50 s
 SIZES = (300, 600)
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 PROJECT_PHASES = {
@@ -36,14 +35,8 @@ PHASES = (
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench") / "bench.json"
-    command = [sys.executable, "-m", "bench", "--quick", "--sizes", *map(str, SIZES)]
-    done = subprocess.run(
-        [*command, "--out", str(out)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=900,
-        check=False,
+    done = run_python(
+        "-m", "bench", "--quick", "--sizes", *SIZES, "--out", out, cwd=ROOT, timeout=900
     )
     assert done.returncode == 0, done.stderr
     return json.loads(out.read_text()), done.stdout, out
@@ -161,13 +154,7 @@ def test_printed_report_names_every_case(run):
 
 def test_the_printed_tables_are_the_json_rendered(run):
     _, printed, out = run
-    again = subprocess.run(
-        [sys.executable, "-m", "bench", "--report", str(out)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=True,
-    )
+    again = run_python("-m", "bench", "--report", out, cwd=ROOT, timeout=60)
+    assert again.returncode == 0, again.stderr[-2000:]
     # Blender 5.3 logs a colour-management line to stdout before the report.
     assert again.stdout in printed

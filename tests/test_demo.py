@@ -1,10 +1,8 @@
 """``make demo``'s script runs from a clean clone and its pictures show the edit where it is."""
 
 import json
-import os
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +13,9 @@ REPOSITORY = Path(__file__).resolve().parents[1]
 bpy = pytest.importorskip("bpy", reason="the demo renders with the bpy module")
 
 from samples.render import read_png as pixels  # noqa: E402 (needs bpy, checked above)
+from tests.subprocesses import run_python  # noqa: E402
+
+pytestmark = pytest.mark.slow  # renders the demo in a fresh clone
 
 
 @pytest.fixture(scope="module")
@@ -25,15 +26,7 @@ def demo(tmp_path_factory):
     clone = tmp_path_factory.mktemp("clone") / "laplace"
     subprocess.run(["git", "clone", "--quiet", str(REPOSITORY), str(clone)], check=True)
     out = clone / "out" / "demo"
-    environment = {key: value for key, value in os.environ.items() if key != "PYTHONPATH"}
-    result = subprocess.run(
-        [sys.executable, "-m", "samples.demo", "--out", str(out)],
-        cwd=clone,
-        env=environment,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    result = run_python("-m", "samples.demo", "--out", out, cwd=clone, path=None)
     assert result.returncode == 0, result.stderr[-2000:]
     return out, result.stdout
 
@@ -103,15 +96,8 @@ print('REPORT' + json.dumps({
 
 def test_the_blend_is_bound_live_and_tilted_like_the_pictures(demo):
     out, _ = demo
-    environment = {**os.environ, "PYTHONPATH": str(REPOSITORY)}
-    result = subprocess.run(
-        [sys.executable, "-c", BLEND_REPORT, str(out / "suzanne.blend")],
-        capture_output=True,
-        text=True,
-        env=environment,
-        timeout=300,
-        check=True,
-    )
+    result = run_python("-c", BLEND_REPORT, out / "suzanne.blend")
+    assert result.returncode == 0, result.stderr[-2000:]
     report = json.loads(result.stdout.split("REPORT", 1)[1])
     assert report["live"] and report["bound"] and report["anchor_group"] == "anchors"
     assert report["empty"] == "Head"

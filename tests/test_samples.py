@@ -1,13 +1,12 @@
 """The sample scenes build from Blender's own meshes, bound and live; the batch script plays one."""
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from tests.subprocesses import run_python
 
 REPOSITORY = Path(__file__).resolve().parents[1]
 
@@ -39,15 +38,7 @@ print('REPORT' + json.dumps(report))
 
 
 def run(*arguments):
-    environment = {**os.environ, "PYTHONPATH": str(REPOSITORY)}
-    result = subprocess.run(
-        [sys.executable, *map(str, arguments)],
-        cwd=REPOSITORY,
-        env=environment,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    result = run_python(*arguments)
     assert result.returncode == 0, result.stderr[-3000:]
     return result.stdout
 

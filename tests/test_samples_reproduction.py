@@ -1,12 +1,11 @@
 """The reproduction scripts on the third-party meshes in ../shared/meshes (skipped without)."""
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+
+from tests.subprocesses import run_python
 
 REPOSITORY = Path(__file__).resolve().parents[1]
 SHARED_MESHES = REPOSITORY.parent / "shared" / "meshes"
@@ -14,6 +13,7 @@ SHARED_MESHES = REPOSITORY.parent / "shared" / "meshes"
 pytest.importorskip("bpy", reason="the reproduction scripts render with the bpy module")
 pytestmark = [
     pytest.mark.shared,
+    pytest.mark.slow,
     pytest.mark.skipif(
         not SHARED_MESHES.is_dir(),
         reason=f"third-party meshes not found in {SHARED_MESHES} (../shared is absent)",
@@ -22,15 +22,7 @@ pytestmark = [
 
 
 def run(*arguments):
-    environment = {**os.environ, "PYTHONPATH": str(REPOSITORY)}
-    result = subprocess.run(
-        [sys.executable, "-m", *map(str, arguments)],
-        cwd=REPOSITORY,
-        env=environment,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    result = run_python("-m", *arguments)
     assert result.returncode == 0, result.stderr[-3000:]
     return result.stdout
 

@@ -1,5 +1,6 @@
 """The command line, ``python -m laplace_addon deform``.
 
-``options``, ``selection_files``, ``transforms``, ``obj_text`` and ``progress`` are
-pure (numpy only); ``mesh_files`` reaches ``bpy`` for PLY, STL and ``.blend``.
+``options`` and ``progress`` are pure (numpy only) and read files through
+:mod:`laplace_addon.io`; ``mesh_files`` reaches ``bpy`` for PLY, STL and ``.blend``.
+Nothing else in the package imports this one.
 """

@@ -17,9 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from ..core import LaplacianDeformer
-from . import options, selection_files, transforms
+from ..io import selection_files, transforms
+from ..io.obj_text import ObjError
+from . import options
 from .mesh_files import MeshFileError, MeshSource
-from .obj_text import ObjError
 from .progress import Progress
 
 PROGRAM = "laplace"
@@ -89,18 +90,18 @@ def _deform(plan, index, progress):
     count = len(source.vertices)
     roles = _roles(plan, source)
     handle_vertices = np.concatenate(roles["handles"])
-    with progress.during(0.1, f"binding {count:,} vertices ({plan.method})"):
+    with progress.during(0.1, f"binding {count:,} vertices ({plan.options.method})"):
         deformer = LaplacianDeformer(
             source.vertices,
             source.triangles,
             roles["anchors"],
             handle_vertices,
             roi=roles["roi"],
-            **plan.engine_options(),
+            **plan.options.as_dict(),
         )
     targets = np.concatenate(
         [
-            transforms.apply(handle.motion(source.vertices[group]), source.vertices[group])
+            transforms.apply_affine(handle.motion(source.vertices[group]), source.vertices[group])
             for handle, group in zip(plan.handles, roles["handles"], strict=True)
         ]
     )

@@ -14,40 +14,16 @@ importer merges.
 never pay for it.
 """
 
-import contextlib
-import os
-import sys
 from pathlib import Path
 
 import numpy as np
 
-from . import obj_text
+from ..io import obj_text
+from ..io.console import quiet_output
 
 
 class MeshFileError(ValueError):
     """A mesh file or object that cannot be read or used; the message says why."""
-
-
-@contextlib.contextmanager
-def quiet_output():
-    """Silence Blender's C-level prints ("OBJ import of … took …") on stdout and stderr.
-
-    They would land in the middle of ``--json`` output and after the one error
-    line; operator errors still arrive as ``RuntimeError`` messages.
-    """
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = [os.dup(1), os.dup(2)]
-    null = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(null, 1)
-        os.dup2(null, 2)
-        yield
-    finally:
-        os.dup2(saved[0], 1)
-        os.dup2(saved[1], 2)
-        for descriptor in (*saved, null):
-            os.close(descriptor)
 
 
 def _bpy():

@@ -2,7 +2,7 @@
 
 ``parse(argv)`` returns a :class:`DeformPlan` or raises :class:`UsageError`
 (exit code 2) for a command line that cannot mean anything, and
-:class:`~laplace_addon.cli.selection_files.SelectionError` (exit code 1) for a
+:class:`~laplace_addon.io.selection_files.SelectionError` (exit code 1) for a
 motion file it cannot use. Whether a file exists and a mesh is readable is the
 runner's business.
 
@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import BACKENDS, LSE_SOLVERS, METHODS, WEIGHTS
-from . import selection_files, transforms
+from ..core.options import OFFERED, DeformOptions, choices, default, meaning
+from ..io import selection_files, transforms
 
 MESH_FORMATS = (".obj", ".ply", ".stl")
 FORMATS = (*MESH_FORMATS, ".blend")
@@ -88,34 +88,10 @@ class DeformPlan:
     anchors: str | None
     roi: str | None
     handles: list
-    method: str
-    weights: str
-    constraints: str
-    soft_weight: float
-    backend: str
-    iterations: int
-    tolerance: float
-    scale_correction: bool
-    lse_solver: str
-    keep_negative_weights: bool
+    options: DeformOptions  # the engine's; those outside OFFERED["cli"] keep their defaults
     json: bool
     progress: bool | None  # None: when stderr is a terminal
     y_up: bool = False  # mesh files are Y-up: convert where they meet a .blend
-
-    def engine_options(self):
-        """Keyword arguments for ``LaplacianDeformer`` besides the mesh and selection."""
-        return {
-            "method": self.method,
-            "weights": self.weights,
-            "constraints": self.constraints,
-            "soft_weight": self.soft_weight,
-            "backend": self.backend,
-            "max_iterations": self.iterations,
-            "tolerance": self.tolerance,
-            "scale_correction": self.scale_correction,
-            "lse_solver": self.lse_solver,
-            "keep_negative_weights": self.keep_negative_weights,
-        }
 
 
 class _Parser(argparse.ArgumentParser):
@@ -191,6 +167,10 @@ class _MotionAction(argparse.Action):
         return MotionStep("rotate", matrix=transforms.rotation(unit, angle), text=text)
 
 
+def _engine_help(name):
+    return f"{meaning(name)} (default {default(name)})"
+
+
 def build_parser():
     """The ``python -m laplace_addon`` argument parser (one command, ``deform``)."""
     parser = _Parser(
@@ -211,6 +191,7 @@ def build_parser():
             "3 an output could not be written"
         ),
     )
+    parser.deform_parser = deform
     deform.set_defaults(handles=[], sel_steps=[])
     deform.add_argument("inputs", nargs="+", metavar="INPUT", help="mesh file(s) to deform")
     deform.add_argument(
@@ -261,24 +242,44 @@ def build_parser():
     motion.add_argument("--scale", action=_MotionAction, type=_positive, metavar="S")
 
     solver = deform.add_argument_group("method")
-    solver.add_argument("--method", choices=METHODS, default="arap")
-    solver.add_argument("--weights", choices=WEIGHTS, default="cotangent")
     solver.add_argument(
-        "--iterations", type=_whole_positive, default=10, help="ARAP iterations (default 10)"
+        "--method",
+        choices=choices("method"),
+        default=default("method"),
+        help=_engine_help("method"),
+    )
+    solver.add_argument(
+        "--weights",
+        choices=choices("weights"),
+        default=default("weights"),
+        help=_engine_help("weights"),
+    )
+    solver.add_argument(
+        "--iterations",
+        dest="max_iterations",
+        type=_whole_positive,
+        metavar="N",
+        default=default("max_iterations"),
+        help=_engine_help("max_iterations"),
     )
     solver.add_argument(
         "--tolerance",
         type=_non_negative,
-        default=1e-4,
-        help="ARAP stops when the energy drops by less than this fraction (default 1e-4)",
+        default=default("tolerance"),
+        help=_engine_help("tolerance"),
     )
     solver.add_argument(
         "--soft-weight",
         type=_positive,
         metavar="W",
-        help="soft constraints with weight W instead of exact ones",
+        help="soft constraints, the penalty W² ‖v′ − u‖², instead of exact ones",
     )
-    solver.add_argument("--backend", choices=BACKENDS, default="auto")
+    solver.add_argument(
+        "--backend",
+        choices=choices("backend"),
+        default=default("backend"),
+        help=_engine_help("backend"),
+    )
     solver.add_argument(
         "--no-scale-correction",
         dest="scale_correction",
@@ -287,8 +288,8 @@ def build_parser():
     )
     solver.add_argument(
         "--lse-solver",
-        choices=LSE_SOLVERS,
-        default="auto",
+        choices=choices("lse_solver"),
+        default=default("lse_solver"),
         help="lse: factor its system (direct) or solve it by preconditioned conjugate gradients "
         "(iterative: less memory and a faster bind on large meshes); auto: iterative from "
         "20k unknown vertices",
@@ -354,20 +355,41 @@ def parse(argv):
         anchors=arguments.anchors,
         roi=arguments.roi,
         handles=handles,
-        method=arguments.method,
-        weights=arguments.weights,
-        constraints="hard" if arguments.soft_weight is None else "soft",
-        soft_weight=1.0 if arguments.soft_weight is None else arguments.soft_weight,
-        backend=arguments.backend,
-        iterations=arguments.iterations,
-        tolerance=arguments.tolerance,
-        scale_correction=arguments.scale_correction,
-        lse_solver=arguments.lse_solver,
-        keep_negative_weights=arguments.keep_negative_weights,
+        options=_engine_options(arguments),
         json=arguments.json,
         progress=arguments.progress,
         y_up=arguments.y_up,
     )
+
+
+def _engine_options(arguments):
+    """The :class:`DeformOptions` the command line asks for; an invalid one is a usage error.
+
+    ``constraints`` has no option of its own: ``--soft-weight`` asks for soft ones.
+    """
+    soft_weight = arguments.soft_weight
+    # Every option the CLI offers, by the name argparse stores it under.
+    chosen = {name: getattr(arguments, name) for name in OFFERED["cli"] if name != "constraints"}
+    chosen["constraints"] = "hard" if soft_weight is None else "soft"
+    chosen["soft_weight"] = default("soft_weight") if soft_weight is None else soft_weight
+    try:
+        return DeformOptions(**chosen)
+    except ValueError as error:
+        # The message names the option as the engine does; say which flag set it.
+        named = [name for name in chosen if str(error).startswith(name)]
+        flag = engine_flags().get(named[0] if named else None, "")
+        raise UsageError(f"{flag + ': ' if flag else ''}{error}") from None
+
+
+def engine_flags():
+    """{engine option name: the ``deform`` flag that sets it}, read from the parser itself."""
+    deform = build_parser().deform_parser
+    names = {field for field in DeformOptions.__dataclass_fields__}
+    return {
+        action.dest: action.option_strings[0]
+        for action in deform._actions
+        if action.dest in names and action.option_strings
+    }
 
 
 def _outputs(inputs, output, output_format):

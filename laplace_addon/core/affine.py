@@ -74,7 +74,23 @@ def motion_coordinates(transforms, dofs_per_vertex):
     return motion.ravel()
 
 
+def apply_affine(matrix, points):
+    """`points` mapped by affine `matrix`: A x + t for M = [A | t], on homogeneous columns.
+
+    Parameters
+    ----------
+    matrix : (3, 4) or (4, 4) float64 one map for every point, or (k, 3|4, 4) one per point
+    points : (k, 3) float64
+
+    Returns
+    -------
+    (k, 3) float64
+    """
+    matrix = np.asarray(matrix, dtype=np.float64)
+    points = np.asarray(points, dtype=np.float64)
+    return np.einsum("...ij,...j->...i", matrix[..., :3, :3], points) + matrix[..., :3, 3]
+
+
 def transformed(points, groups, transforms):
     """Each point moved by its group's affine map: A_g x + t_g, (h, 3) float64."""
-    per_point = transforms[groups]
-    return np.einsum("hij,hj->hi", per_point[:, :3, :3], points) + per_point[:, :3, 3]
+    return apply_affine(transforms[groups], points)

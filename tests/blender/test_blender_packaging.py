@@ -1,33 +1,29 @@
 """Build the extension zip, install it into a fresh Blender user folder, and use it."""
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from tests.subprocesses import run_python
+
 ROOT = Path(__file__).resolve().parents[2]
 PROBE = Path(__file__).with_name("extension_probe.py")
 PACKAGE = "bl_ext.user_default.laplace_deform"
+# Builds the zip, fetching the wheels the manifest lists.
+pytestmark = [pytest.mark.slow, pytest.mark.network]
 
 
 @pytest.fixture(scope="module")
 def built_zip(tmp_path_factory):
     output = tmp_path_factory.mktemp("dist")
-    result = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "scripts" / "build_extension.py"),
-            "--platform",
-            "current",
-            "--output-dir",
-            str(output),
-        ],
-        capture_output=True,
-        text=True,
-        check=False,
+    result = run_python(
+        ROOT / "scripts" / "build_extension.py",
+        "--platform",
+        "current",
+        "--output-dir",
+        output,
+        cwd=ROOT,
     )
     assert result.returncode == 0, result.stdout + result.stderr
     zips = list(output.glob("laplace_deform-*.zip"))
@@ -58,16 +54,10 @@ def test_built_zip_holds_only_the_addon_and_this_platforms_wheels(built_zip):
 
 def test_installed_extension_is_enabled_uses_its_wheels_and_deforms(built_zip, tmp_path):
     user_resources = tmp_path / "blender-user"
-    environment = {**os.environ, "BLENDER_USER_RESOURCES": str(user_resources)}
-    result = subprocess.run(
-        [sys.executable, "-I", str(PROBE), str(built_zip)],
-        cwd=tmp_path,
-        env=environment,
-        capture_output=True,
-        text=True,
-        check=False,
-        timeout=600,
-    )
+    result = run_python(
+        "-I", PROBE, built_zip,
+        cwd=tmp_path, environment={"BLENDER_USER_RESOURCES": str(user_resources)}, path=None,
+    )  # fmt: skip
     lines = [line for line in result.stdout.splitlines() if line.startswith("RESULT ")]
     assert result.returncode == 0 and lines, result.stdout[-3000:] + result.stderr[-3000:]
     report = json.loads(lines[-1].removeprefix("RESULT "))

@@ -1,6 +1,5 @@
 """Registration, preferences, the panel's draw code, and the engine without bpy."""
 
-import subprocess
 import sys
 from pathlib import Path
 
@@ -10,6 +9,7 @@ import pytest
 
 import laplace_addon
 from laplace_addon.blender import handlers, mesh_io, preferences
+from tests.subprocesses import run_python
 
 from .conftest import activate, make_strip, set_up_handles
 
@@ -31,9 +31,7 @@ def handler_counts():
 
 
 def run_in_a_fresh_interpreter(script):
-    return subprocess.run(
-        [sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, check=False
-    )
+    return run_python("-c", script, cwd=ROOT)
 
 
 def test_register_and_unregister_twice_cleanly(empty_scene):

@@ -1,36 +1,16 @@
 """Helpers for the command-line tests: generated meshes, the shared meshes, a CLI runner."""
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 
-REPOSITORY = Path(__file__).resolve().parents[2]
-
-
-def obj_bytes(vertices, faces):
-    """OBJ text for (V, F), 1-based, with 17 significant digits so it reads back exactly."""
-    text = (("v %.17g %.17g %.17g\n" * len(vertices)) % tuple(np.ravel(vertices))).encode()
-    corners = np.asarray(faces) + 1
-    text += (
-        ("f" + " %d" * corners.shape[1] + "\n") * len(corners) % tuple(corners.ravel())
-    ).encode()
-    return text
+from tests.meshes import obj_bytes  # noqa: F401  (re-exported for the CLI tests)
+from tests.subprocesses import REPOSITORY, run_python
 
 
 def run_cli(*arguments, cwd=None):
     """``python -m laplace_addon deform …`` in a fresh interpreter (bpy state stays apart)."""
-    environment = {**os.environ, "PYTHONPATH": str(REPOSITORY)}
-    return subprocess.run(
-        [sys.executable, "-m", "laplace_addon", "deform", *map(str, arguments)],
-        capture_output=True,
-        text=True,
-        cwd=cwd or REPOSITORY,
-        env=environment,
-        timeout=300,
-    )
+    return run_python("-m", "laplace_addon", "deform", *arguments, cwd=cwd or REPOSITORY)
 
 
 def read_obj_vertices(path):
@@ -59,14 +39,8 @@ def blender_mesh(path, object_name="", scratch=None):
     """(positions (n, 3), polygon count) of a mesh file as Blender reads it, in a subprocess."""
     scratch = Path(scratch or Path(path).parent)
     out = scratch / "read_back.npz"
-    environment = {**os.environ, "PYTHONPATH": str(REPOSITORY)}
-    subprocess.run(
-        [sys.executable, "-c", _BLENDER_READER, str(path), object_name, str(out)],
-        check=True,
-        capture_output=True,
-        env=environment,
-        timeout=300,
-    )
+    result = run_python("-c", _BLENDER_READER, path, object_name, out)
+    assert result.returncode == 0, result.stderr[-2000:]
     data = np.load(out)
     return data["vertices"], int(data["faces"])
 
@@ -94,12 +68,6 @@ def write_blend(path, vertices, faces, groups):
     """A .blend with mesh object 'Tube' (vertex groups `groups` plus an empty one) and 'Other'."""
     data = Path(path).with_suffix(".npz")
     np.savez(data, vertices=vertices, faces=faces, **groups)
-    environment = {**os.environ, "PYTHONPATH": str(REPOSITORY)}
-    subprocess.run(
-        [sys.executable, "-c", _BLEND_WRITER, str(data), str(path)],
-        check=True,
-        capture_output=True,
-        env=environment,
-        timeout=300,
-    )
+    result = run_python("-c", _BLEND_WRITER, data, path)
+    assert result.returncode == 0, result.stderr[-2000:]
     return path

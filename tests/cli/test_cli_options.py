@@ -7,7 +7,8 @@ import pytest
 
 from laplace_addon.cli import options
 from laplace_addon.cli.progress import Progress
-from laplace_addon.cli.selection_files import SelectionError
+from laplace_addon.core.options import OFFERED, DeformOptions
+from laplace_addon.io.selection_files import SelectionError
 
 
 def test_motion_options_attach_to_the_latest_handle_in_order(tmp_path):
@@ -23,7 +24,7 @@ def test_motion_options_attach_to_the_latest_handle_in_order(tmp_path):
     moved = plan.handles[0].motion(rest)[:3] @ np.array([2.0, 0.0, 0.0, 1.0])
     np.testing.assert_allclose(moved, [2.0, 1.0, 0.0], atol=1e-14)
     assert plan.outputs == [options.Path("b.obj")]
-    assert plan.engine_options()["method"] == "arap"
+    assert plan.options == DeformOptions()
 
 
 def test_sel_takes_the_motion_given_before_any_handle(tmp_path):
@@ -42,18 +43,31 @@ def test_engine_options_pass_through():
          "--tolerance", "0", "--backend", "superlu", "--no-scale-correction",
          "--lse-solver", "iterative", "--keep-negative-weights"]
     )  # fmt: skip
-    assert plan.engine_options() == {
-        "method": "lse",
-        "weights": "uniform",
-        "constraints": "soft",
-        "soft_weight": 10.0,
-        "backend": "superlu",
-        "max_iterations": 3,
-        "tolerance": 0.0,
-        "scale_correction": False,
-        "lse_solver": "iterative",
-        "keep_negative_weights": True,
-    }
+    assert plan.options == DeformOptions(
+        method="lse",
+        weights="uniform",
+        constraints="soft",
+        soft_weight=10.0,
+        backend="superlu",
+        max_iterations=3,
+        tolerance=0.0,
+        scale_correction=False,
+        lse_solver="iterative",
+        keep_negative_weights=True,
+    )
+
+
+def test_the_parser_offers_exactly_the_options_core_records_for_the_cli():
+    # constraints has no flag of its own: --soft-weight asks for soft ones (above).
+    assert set(options.engine_flags()) | {"constraints"} == set(OFFERED["cli"])
+
+
+def test_an_option_the_engine_refuses_is_a_usage_error_naming_its_flag():
+    with pytest.raises(options.UsageError, match=r"^--soft-weight: soft_weight must lie in"):
+        options.parse(
+            ["deform", "a.obj", "-o", "b.obj", "--handle", "h", "--translate", "0", "0", "1",
+             "--soft-weight", "1e160"]
+        )  # fmt: skip
 
 
 def test_batch_outputs_go_into_the_directory(tmp_path):

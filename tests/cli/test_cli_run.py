@@ -5,20 +5,17 @@ order, and every bad input: exit code, one stderr line, no output file.
 """
 
 import json
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-from laplace_addon.cli import transforms
 from laplace_addon.core import LaplacianDeformer
+from laplace_addon.io import transforms
 from tests.meshes import shared_mesh_path as shared_mesh
 from tests.meshes import tube
+from tests.subprocesses import run_python
 
 from .helpers import (
-    REPOSITORY,
     blender_mesh,
     obj_bytes,
     read_obj_vertices,
@@ -84,7 +81,7 @@ def test_cli_gives_the_engines_result(tube_case, method):
         transforms.rotation(transforms.axis_vector("z"), 60), rest[top].mean(axis=0)
     )
     deformer = LaplacianDeformer(rest, case["faces"], index[0], top, method=method)
-    expected = deformer.deform(transforms.apply(rotation, rest[top]))
+    expected = deformer.deform(transforms.apply_affine(rotation, rest[top]))
     np.testing.assert_allclose(read_obj_vertices(output), expected, atol=1e-12)
     assert report["iterations"] == deformer.stats.iterations
     assert report["factorizations"] == deformer.stats.factorizations
@@ -177,6 +174,7 @@ def test_anchor_file_overlapping_the_handle_lets_the_handle_win(tube_case):
     )
 
 
+@pytest.mark.slow
 def test_obj_order_with_unused_and_shuffled_vertices_survives_every_round_trip(tmp_path):
     """OBJ → OBJ keeps the text; OBJ → .blend → OBJ keeps the order (float32 inside Blender)."""
     vertices, faces, index = tube(rings=8, segments=8)
@@ -206,6 +204,7 @@ def test_obj_order_with_unused_and_shuffled_vertices_survives_every_round_trip(t
     np.testing.assert_allclose(back[shuffled[index[-1]]], vertices[index[-1]], atol=1e-5)
 
 
+@pytest.mark.slow
 def test_ply_stl_and_blend_outputs_and_inputs(tube_case):
     case = tube_case
     rest, index = case["vertices"], case["index"]
@@ -265,7 +264,7 @@ def test_blend_with_vertex_group_names_keeps_the_scene(tube_blend):
         transforms.rotation([1.0, 0.0, 0.0], 30), rest[index[-1]].mean(axis=0)
     )
     np.testing.assert_allclose(
-        deformed[index[-1]], transforms.apply(rotation, rest[index[-1]]), atol=1e-5
+        deformed[index[-1]], transforms.apply_affine(rotation, rest[index[-1]]), atol=1e-5
     )
     np.testing.assert_allclose(deformed[index[0]], rest[index[0]], atol=1e-6)
     other, _ = blender_mesh(output, "Other")  # the rest of the scene is still there
@@ -331,6 +330,7 @@ def bad_mesh_cases(folder, vertices, faces):
     return nan_mesh, garbage, garbage_ply
 
 
+@pytest.mark.slow
 def test_every_bad_input_fails_cleanly(tube_case):
     case = tube_case
     folder = case["dir"]
@@ -401,7 +401,9 @@ def test_botsch_sorkine_case_end_to_end(tmp_path, case, method):
     matrix = np.loadtxt(motion, comments="#")
     deformed = read_obj_vertices(output)
     handle = labels == 2
-    np.testing.assert_allclose(deformed[handle], transforms.apply(matrix, rest[handle]), atol=1e-9)
+    np.testing.assert_allclose(
+        deformed[handle], transforms.apply_affine(matrix, rest[handle]), atol=1e-9
+    )
     np.testing.assert_array_equal(deformed[labels == 0], rest[labels == 0])
     assert report["roi_vertices"] == int((labels > 0).sum())
     assert report["max_residual"] < 1e-9
@@ -425,22 +427,20 @@ def test_obj_to_obj_never_imports_bpy(tube_case):
     case = tube_case
     script = (
         "import sys\n"
-        "from laplace_addon.cli import main, obj_text, options, progress, selection_files\n"
-        "from laplace_addon.cli import transforms\n"
+        "from laplace_addon.cli import main, options, progress\n"
+        "from laplace_addon.io import console, obj_text, selection_files, transforms\n"
         f"code = main.main(['deform', {str(case['mesh'])!r}, '-o', {str(case['dir'] / 'p.obj')!r},"
         f" '--anchors', {str(case['anchors'])!r}, '--handle', {str(case['handle'])!r},"
         " '--scale', '2'])\n"
         "assert code == 0, code\n"
         "assert 'bpy' not in sys.modules, 'bpy was imported'\n"
     )
-    environment = {**os.environ, "PYTHONPATH": str(REPOSITORY)}
-    result = subprocess.run(
-        [sys.executable, "-c", script], capture_output=True, text=True, env=environment
-    )
+    result = run_python("-c", script)
     assert result.returncode == 0, result.stderr
     assert (case["dir"] / "p.obj").is_file()
 
 
+@pytest.mark.slow
 def test_y_up_converts_only_where_a_mesh_file_meets_a_blend(tube_case):
     case = tube_case
     rest, index = case["vertices"], case["index"]

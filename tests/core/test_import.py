@@ -1,8 +1,8 @@
 """The engine never imports bpy."""
 
-import subprocess
-import sys
 import textwrap
+
+from tests.subprocesses import run_python
 
 
 def test_core_imports_and_runs_where_bpy_cannot_be_imported(tmp_path):
@@ -21,8 +21,6 @@ def test_core_imports_and_runs_where_bpy_cannot_be_imported(tmp_path):
         print("ok")
         """
     )
-    result = subprocess.run(
-        [sys.executable, "-c", script], capture_output=True, text=True, cwd=".", check=False
-    )
+    result = run_python("-c", script, cwd=".", path=None)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "ok"

@@ -2,10 +2,25 @@
 
 Rotations and scales turn about a given centre (the CLI uses the handle's rest
 centroid); a handle's motion is the product of its steps in the order given,
-the first applied first.
+the first applied first. ``apply_affine`` and the Rodrigues formula are the
+engine's own (:mod:`laplace_addon.core.affine`, :mod:`laplace_addon.core.rotations`):
+there is one of each in the package.
 """
 
 import numpy as np
+
+from ..core.affine import apply_affine
+from ..core.rotations import rotation_from_vector
+
+__all__ = [
+    "AXES",
+    "about",
+    "apply_affine",
+    "axis_vector",
+    "rotation",
+    "rotation_about",
+    "translation",
+]
 
 AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 
@@ -44,13 +59,11 @@ def axis_vector(axis):
 
 def rotation(axis, degrees):
     """The (3, 3) rotation by `degrees` about unit `axis` (right-handed, Rodrigues)."""
-    x, y, z = axis
-    angle = np.radians(degrees)
-    cross = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    return np.identity(3) + np.sin(angle) * cross + (1 - np.cos(angle)) * cross @ cross
+    vector = np.radians(degrees) * np.asarray(axis, dtype=np.float64)
+    return rotation_from_vector(vector[None])[0]
 
 
-def apply(matrix, points):
-    """`points` (n, 3) mapped by the (4, 4) affine `matrix`."""
-    points = np.asarray(points, dtype=np.float64)
-    return points @ matrix[:3, :3].T + matrix[:3, 3]
+def rotation_about(axis, degrees, center):
+    """The (4, 4) turn by `degrees` about the line through `center` along `axis` (any length)."""
+    axis = np.asarray(axis, dtype=np.float64)
+    return about(rotation(axis / np.linalg.norm(axis), degrees), center)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from laplace_addon.cli.selection_files import SelectionError, read_def, read_indices, read_sel
+from laplace_addon.io.selection_files import SelectionError, read_def, read_indices, read_sel
 from tests.meshes import shared_mesh_path as shared_mesh
 
 

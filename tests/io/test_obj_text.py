@@ -3,11 +3,9 @@
 import numpy as np
 import pytest
 
-from laplace_addon.cli.obj_text import ObjError, fan_triangles, obj_with_positions, parse_obj
+from laplace_addon.io.obj_text import ObjError, fan_triangles, obj_with_positions, parse_obj
+from tests.meshes import obj_bytes, tube
 from tests.meshes import shared_mesh_path as shared_mesh
-from tests.meshes import tube
-
-from .helpers import obj_bytes
 
 ODD_FILE = (
     b"# header\n"
@@ -85,7 +83,7 @@ def test_malformed_files_name_the_problem(text, message):
 def test_unused_vertices_of_a_real_scan_keep_their_index():
     """stanford-bunny.obj has 1,113 vertices in no face, which Blender's importer drops."""
     path = shared_mesh("stanford-bunny.obj")
-    from laplace_addon.cli.obj_text import read_obj
+    from laplace_addon.io.obj_text import read_obj
 
     obj = read_obj(path)
     lines = path.read_bytes().split(b"\n")

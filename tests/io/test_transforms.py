@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from laplace_addon.cli import transforms
+from laplace_addon.io import transforms
 
 
 @pytest.mark.parametrize("axis", ["x", "y", "Z", "1,2,3"])
@@ -23,15 +23,20 @@ def test_right_handed_quarter_turn_about_z():
 def test_about_keeps_the_centre_fixed():
     center = np.array([1.0, -2.0, 3.0])
     matrix = transforms.about(transforms.rotation(transforms.axis_vector("x"), 50), center)
-    np.testing.assert_allclose(transforms.apply(matrix, center[None]), center[None], atol=1e-14)
+    np.testing.assert_allclose(
+        transforms.apply_affine(matrix, center[None]), center[None], atol=1e-14
+    )
     scaled = transforms.about(2 * np.identity(3), center)
-    np.testing.assert_allclose(transforms.apply(scaled, [[2.0, -2.0, 3.0]]), [[3.0, -2.0, 3.0]])
+    np.testing.assert_allclose(
+        transforms.apply_affine(scaled, [[2.0, -2.0, 3.0]]), [[3.0, -2.0, 3.0]]
+    )
 
 
 def test_translation_and_application():
     points = np.arange(6.0).reshape(2, 3)
     np.testing.assert_array_equal(
-        transforms.apply(transforms.translation([1, 2, 3]), points), points + np.array([1, 2, 3])
+        transforms.apply_affine(transforms.translation([1, 2, 3]), points),
+        points + np.array([1, 2, 3]),
     )
 
 

@@ -1,0 +1,30 @@
+"""One way for tests to run Python in a fresh interpreter (bpy's state stays apart)."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+REPOSITORY = Path(__file__).resolve().parents[1]
+
+
+def run_python(*arguments, cwd=REPOSITORY, environment=None, path=REPOSITORY, timeout=600):
+    """``python ARGUMENTS…`` with this interpreter, its output captured as text.
+
+    `path` goes first on ``PYTHONPATH`` (None: ``PYTHONPATH`` is dropped, as a
+    fresh checkout would run); `environment` adds or overrides variables. The
+    caller checks the return code, so that it can show stderr in its message.
+    """
+    variables = {key: value for key, value in os.environ.items() if key != "PYTHONPATH"}
+    if path is not None:
+        variables["PYTHONPATH"] = str(path)
+    variables.update(environment or {})
+    return subprocess.run(
+        [sys.executable, *map(str, arguments)],
+        cwd=cwd,
+        env=variables,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
