@@ -119,6 +119,34 @@ class DeformOptions:
     def as_dict(self):
         return dataclasses.asdict(self)
 
+    def relevant(self):
+        """{name: value} of the options that change what this method computes.
+
+        Two options with equal ``relevant()`` build the same deformer: a binding
+        compares these to know whether a changed setting needs a rebuild (an
+        ARAP-only setting changed on an ``lse`` binding does not).
+        """
+        return {
+            name: value
+            for name, value in self.as_dict().items()
+            if name not in _RELEVANT_WHEN or _RELEVANT_WHEN[name](self)
+        }
+
+
+# When an option changes the result; an option not listed here always does.
+_RELEVANT_WHEN = {
+    "soft_weight": lambda options: options.constraints == "soft",
+    "max_iterations": lambda options: options.method == "arap",
+    "tolerance": lambda options: options.method == "arap",
+    "initial_guess": lambda options: options.method == "arap",
+    "lbfgs_memory": lambda options: options.method == "arap",
+    "keep_negative_weights": lambda options: (
+        options.method == "arap" and options.weights == "cotangent"
+    ),
+    "scale_correction": lambda options: options.method == "lse",
+    "lse_solver": lambda options: options.method == "lse",
+}
+
 
 def meaning(name):
     """The one-line meaning of option `name`, for help texts and tooltips."""

@@ -5,8 +5,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from laplace_addon.core import options
+from laplace_addon.core import LaplacianDeformer, options
 from laplace_addon.core.options import DeformOptions
+
+from ..meshes import tube
 
 
 def test_defaults_are_the_documented_ones():
@@ -78,3 +80,61 @@ def test_every_offered_option_exists():
     names = {field.name for field in dataclasses.fields(DeformOptions)}
     for layer, offered in options.OFFERED.items():
         assert set(offered) <= names, layer
+
+
+def _irrelevant_changes(options_):
+    """For each option left out of ``relevant()``, `options_` with only that option changed."""
+    changed = {
+        "soft_weight": 7.0,
+        "max_iterations": 3,
+        "tolerance": 0.5,
+        "initial_guess": "rest",
+        "lbfgs_memory": 0,
+        "keep_negative_weights": True,
+        "scale_correction": False,
+        "lse_solver": "iterative",
+    }
+    left_out = set(options_.as_dict()) - set(options_.relevant())
+    assert left_out <= set(changed)
+    return {name: options_.replace(**{name: changed[name]}) for name in sorted(left_out)}
+
+
+@pytest.mark.parametrize(
+    ("method", "weights", "constraints"),
+    [
+        ("naive", "cotangent", "hard"),
+        ("lse", "cotangent", "soft"),
+        ("arap", "uniform", "hard"),
+        ("arap", "cotangent", "hard"),
+    ],
+)
+def test_options_left_out_of_relevant_do_not_change_the_result(method, weights, constraints):
+    # The oracle is the engine: an option relevant() leaves out must give the same
+    # deformation to rounding, or a binding that skips a rebuild would show a stale result.
+    vertices, faces, _ = tube(rings=12, segments=8, height=4.0)
+    z = vertices[:, 2]
+    anchors, handles = np.flatnonzero(z < z.min() + 1e-9), np.flatnonzero(z > z.max() - 1e-9)
+    targets = vertices[handles] + [0.8, 0.0, -0.3]
+    base = DeformOptions(method=method, weights=weights, constraints=constraints)
+
+    def deformed(options_):
+        deformer = LaplacianDeformer(vertices, faces, anchors, handles, **options_.as_dict())
+        return deformer.deform(targets, warm_start=False)
+
+    expected = deformed(base)
+    changes = _irrelevant_changes(base)
+    assert changes or method == "arap", "naive and lse leave out the ARAP options"
+    for name, changed in changes.items():
+        assert changed.relevant() == base.relevant(), name
+        np.testing.assert_allclose(deformed(changed), expected, atol=1e-9, err_msg=name)
+
+
+def test_relevant_keeps_what_the_method_uses():
+    arap = DeformOptions(method="arap")
+    assert {"max_iterations", "tolerance", "keep_negative_weights"} <= set(arap.relevant())
+    assert "max_iterations" not in DeformOptions(method="lse").relevant()
+    assert "lse_solver" in DeformOptions(method="lse").relevant()
+    assert "soft_weight" in DeformOptions(constraints="soft").relevant()
+    assert "keep_negative_weights" not in arap.replace(weights="uniform").relevant()
+    # A change that matters is seen.
+    assert arap.replace(max_iterations=3).relevant() != arap.relevant()
