@@ -31,11 +31,15 @@ def unregister():
     blender.unregister()
 
 
-def __getattr__(name):
-    if name == "deform_object":
-        from .blender.api import deform_object
+# The scripting API, loaded with the Blender layer on first use (``blender.api``).
+_SCRIPTING_API = ("deform_object", "bind", "unbind", "reset", "apply", "DeformError")
 
-        return deform_object
+
+def __getattr__(name):
+    if name in _SCRIPTING_API:
+        from .blender import api
+
+        return getattr(api, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 

@@ -1,184 +1,56 @@
-"""Bind, live solve, reset, apply and unbind an object from its ``laplace_deform`` settings.
+"""The lifecycle of a binding: bind, live solve, reset, apply and unbind, from ``laplace_deform``.
 
-Handle transforms are taken in the mesh object's local space: with W the mesh
-object's world matrix, E_k the Empty's and B_k the Empty's local matrix at
-bind (``W⁻¹ E_k`` then), handle k's vertices move by
+- ``bind`` checks the object, factors the system for its settings (``session``),
+  and stores the rest shape, roles and reference poses (``stored``);
+- ``solve_live`` re-solves when a handle's Empty moved (``poses``), rebuilding
+  the binding from the file after a load or undo (``rebind_from_file``) or when
+  a solver setting that matters to the method changed;
+- ``reset`` writes the rest shape and puts the Empties back; ``apply`` keeps the
+  current shape as rest; ``unbind`` restores the rest shape; both drop the binding.
 
-    D_k = (W⁻¹ E_k) B_k⁻¹
-
-applied to their rest positions. Moving the mesh object together with its
-Empties therefore deforms nothing; moving an Empty alone pulls its handle.
-
-The operators call these functions and turn ``DeformError`` into ``report()``;
-the handlers call ``solve_live`` and put a failure in ``settings.status``.
+The scripting API (``api``) exposes them; the operators call that and turn
+``DeformError`` into ``report()``; the handlers call ``solve_live`` through the
+scheduler and put a failure in ``settings.status``. None needs an operator context.
 """
 
 import mathutils
 import numpy as np
 
-from ..core.rigid_fit import rigid_fit
-from . import mesh_io, preferences, session
-from .api import (
-    REST_TOPOLOGY_KEY,
-    DeformError,
-    check_unedited,
-    check_writable,
-    drop_rest,
-    has_stored_rest,
-    rest_positions,
-    selection_roles,
-    solver_options,
-    store_rest,
-    write_deformed,
-)
+from . import mesh_io, preferences, session, stored
+from .checks import check_writable, selection_roles, triangles_of
+from .errors import DeformError
 from .guard import handlers_paused
-from .session import ROLE_ATTRIBUTE, ROLE_FIRST_HANDLE
-
-# Two handle matrices closer than this (relative to their size) count as equal:
-# an Empty's matrix comes back about 1e-7 off after an update that did not move it.
-MATRIX_TOLERANCE = 1e-5
-
-
-def matrix_from_row_major(values):
-    return np.asarray(values, dtype=np.float64).reshape(4, 4)
-
-
-def is_recorded(values):
-    """False for the all-zero default of a stored matrix property."""
-    return bool(np.any(np.asarray(values, dtype=np.float64)))
+from .options import deform_options
+from .poses import (
+    check_bound_handles,
+    check_handles,
+    handle_deltas,
+    inverse,
+    kept_reference,
+    local_matrix,
+    matrices_close,
+    record_reference,
+    reference_holding_shown,
+)
 
 
-def matrices_close(a, b):
-    scale = max(1.0, float(np.abs(a).max()), float(np.abs(b).max()))
-    return float(np.abs(a - b).max()) <= MATRIX_TOLERANCE * scale
-
-
-def inverse(matrix, what):
-    """``matrix⁻¹``, or ``DeformError`` naming `what` when it is singular (a zero scale)."""
+def options_for(obj):
+    """The ``DeformOptions`` of `obj`'s settings and the preferences; ``DeformError`` if refused."""
     try:
-        return np.linalg.inv(matrix)
-    except np.linalg.LinAlgError:
-        raise DeformError(f"the transform of {what} is not invertible (a scale of 0?)") from None
+        return deform_options(obj.laplace_deform)
+    except ValueError as error:
+        raise DeformError(f"the solver settings of '{obj.name}': {error}") from None
 
 
-def local_matrix(obj, empty, depsgraph=None):
-    """The Empty's world matrix in the mesh object's local space, ``W⁻¹ E``."""
-    if depsgraph is not None:
-        obj, empty = obj.evaluated_get(depsgraph), empty.evaluated_get(depsgraph)
-    return inverse(np.array(obj.matrix_world), f"'{obj.name}'") @ np.array(empty.matrix_world)
-
-
-def record_reference(obj, handle):
-    """Take the handle's Empty pose now as the one that stands for the rest shape."""
-    _set_reference(handle, local_matrix(obj, handle.empty))
-
-
-def _set_reference(handle, pose):
-    """Keep `pose`, a local-space Empty matrix, as the one that stands for the rest shape."""
-    values = pose.ravel()
-    handle.bind_matrix = values
-    handle.solved_matrix = values
-
-
-def check_handles(obj):
-    """Raise ``DeformError`` unless every handle has an Empty and an existing vertex group."""
-    settings = obj.laplace_deform
-    if len(settings.handles) == 0:
-        raise DeformError(f"'{obj.name}' has no handles: add one first")
-    for number, handle in enumerate(settings.handles, start=1):
-        label = f"handle {number} ('{handle.vertex_group}')"
-        if handle.empty is None:
-            raise DeformError(f"{label} of '{obj.name}' has no Empty: was it deleted?")
-        if handle.vertex_group not in obj.vertex_groups:
-            raise DeformError(
-                f"{label} of '{obj.name}': the vertex group no longer exists (deleted or renamed?)"
-            )
-
-
-def check_bound_handles(obj):
-    """Raise ``DeformError`` unless each handle still has the vertex group and Empty of its bind.
-
-    The stored roles number the handles in their list order at bind: a handle
-    removed, added or pointed at another group would otherwise move the
-    vertices of the handle that held its place. A handle given another Empty
-    would measure that Empty's pose against the reference pose of the first.
-    """
-    for number, handle in enumerate(obj.laplace_deform.handles, start=1):
-        if handle.vertex_group != handle.bound_group:
-            was = f"'{handle.bound_group}'" if handle.bound_group else "no handle"
-            raise DeformError(
-                f"handle {number} of '{obj.name}' is '{handle.vertex_group}' but was {was} "
-                "at bind: Bind again"
-            )
-        if not _same_empty_as_bound(handle):
-            was = (
-                f"'{handle.bound_empty.name}'" if handle.bound_empty else "an object since deleted"
-            )
-            raise DeformError(
-                f"handle {number} of '{obj.name}' follows '{handle.empty.name}' but followed "
-                f"{was} at bind: Bind again"
-            )
-
-
-def _same_empty_as_bound(handle):
-    # A binding saved before Empties were recorded has none to compare: it counts as the same.
-    return not handle.bound_empty_recorded or handle.empty == handle.bound_empty
-
-
-def _kept_reference(settings, handle):
-    """The reference pose a Bind keeps for `handle`, or None when it needs a new one.
-
-    Binding again an object that is bound (to add a handle, or after changing a
-    group) keeps the reference poses of the handles that are unchanged since,
-    so that their Empties' current poses still mean what they meant and the
-    shape does not jump back to rest.
-    """
-    unchanged = (
-        settings.is_bound
-        and handle.vertex_group == handle.bound_group
-        and _same_empty_as_bound(handle)
-        and is_recorded(handle.bind_matrix)
-    )
-    return matrix_from_row_major(handle.bind_matrix) if unchanged else None
-
-
-def _reference_holding_shown(obj, handle, current, rest, shown):
-    """The reference pose that holds the handle's vertices where the mesh shows them.
-
-    With F the rigid motion that best maps the vertices' rest positions onto
-    their shown ones, fitted in world space, the reference W⁻¹ F⁻¹ W · current
-    (W the mesh object's world matrix) makes the handle's motion W⁻¹ F W at the
-    Empty's current pose. In world space the reference is F⁻¹ times the Empty's
-    world matrix, a pose an Empty can take even when the mesh object is scaled
-    unevenly (where a local-space fit would ask Reset for a sheared Empty).
-    """
-    world = np.array(obj.matrix_world)
-    vertices = mesh_io.vertex_group_indices(obj, handle.vertex_group)
-
-    def in_world(points):
-        return points[vertices] @ world[:3, :3].T + world[:3, 3]
-
-    shown_by = rigid_fit(in_world(rest), in_world(shown))
-    return np.linalg.inv(world) @ np.linalg.inv(shown_by) @ world @ current
-
-
-def handle_deltas(obj, depsgraph=None):
-    """(k, 4, 4) local-space motions D_k of the handles since bind, and the local matrices."""
-    settings = obj.laplace_deform
-    locals_, deltas = [], []
-    for handle in settings.handles:
-        if not is_recorded(handle.bind_matrix):
-            raise DeformError(
-                f"handle '{handle.vertex_group}' of '{obj.name}' has no reference pose yet: "
-                "Bind (or Apply) records where its Empty stands for the rest shape"
-            )
-        current = local_matrix(obj, handle.empty, depsgraph)
-        locals_.append(current)
-        reference = inverse(
-            matrix_from_row_major(handle.bind_matrix), f"'{handle.empty.name}' at bind"
-        )
-        deltas.append(current @ reference)
-    return np.stack(deltas), np.stack(locals_)
+def options_changed(obj):
+    """True when `obj` has a binding built with options its settings no longer ask for."""
+    binding = session.lookup_any(obj)
+    if binding is None:
+        return False
+    try:
+        return not binding.fits(options_for(obj))
+    except DeformError:
+        return True
 
 
 def current_topology(obj):
@@ -187,7 +59,7 @@ def current_topology(obj):
     The handlers report every geometry update (``session.geometry_updated``);
     the element counts are compared on every call, so a change of counts is
     never missed even before its update arrives. Verifying also checks that
-    the positions are still those Laplace wrote (``check_unedited``) unless the
+    the positions are still those Laplace wrote (``stored.check_unedited``) unless the
     topology itself changed, which the rest shape's check reports.
     """
     mesh = obj.data
@@ -195,25 +67,10 @@ def current_topology(obj):
     signature = session.trusted_topology(mesh.name, counts)
     if signature is None:
         signature = mesh_io.topology_signature(mesh)
-        if signature == mesh.get(REST_TOPOLOGY_KEY):
-            check_unedited(obj)
+        if signature == stored.rest_topology(obj):
+            stored.check_unedited(obj)
         session.trust_topology(mesh.name, counts, signature)
     return signature
-
-
-def solver_settings(settings):
-    """The ``LaplacianDeformer`` keyword arguments that `settings` and the preferences ask for."""
-    return solver_options(
-        settings.method,
-        settings.weights,
-        settings.constraints,
-        settings.soft_weight,
-        settings.iterations,
-        settings.tolerance,
-        settings.keep_negative_weights,
-        None,
-        None,
-    )
 
 
 def _record_stats(settings, binding, bind_seconds=None):
@@ -229,9 +86,9 @@ def bind(obj, progress=None):
     """Factor the system for `obj`'s settings, store roles, rest and reference poses.
 
     A handle unchanged since the previous Bind of a bound object keeps its
-    reference pose (``_kept_reference``). Any other handle's reference is the
+    reference pose (``poses.kept_reference``). Any other handle's reference is the
     pose that puts its vertices, by the rigid motion that fits them best, where
-    the mesh shows them now (``_reference_holding_shown``): its Empty's current
+    the mesh shows them now (``poses.reference_holding_shown``): its Empty's current
     pose for a mesh at rest, and for one posed (a handle added or regrouped
     mid-pose, or a Deform result) the pose that keeps the shape. The mesh then
     shows the solution for the Empties' current poses, the rest shape when they
@@ -243,19 +100,19 @@ def bind(obj, progress=None):
     check_writable(obj)
     check_handles(obj)
     settings = obj.laplace_deform
-    rest = rest_positions(obj)
+    rest = stored.rest_positions(obj)
     # Without a stored rest the mesh shows its rest shape; with one (bound, or
     # deformed once by Deform) it may show another.
-    rest_stored = has_stored_rest(obj)
+    rest_stored = stored.has_rest(obj)
     shown = mesh_io.read_positions(obj.data) if rest_stored else None
     current_poses, reference_poses = [], []
     for handle in settings.handles:
         current = local_matrix(obj, handle.empty)
-        reference = _kept_reference(settings, handle)
+        reference = kept_reference(settings, handle)
         if reference is None and shown is None:
             reference = current
         elif reference is None:
-            reference = _reference_holding_shown(obj, handle, current, rest, shown)
+            reference = reference_holding_shown(obj, handle, current, rest, shown)
         # A reference pose that cannot be inverted would fail every later move.
         inverse(reference, f"'{handle.empty.name}'")
         current_poses.append(current)
@@ -267,15 +124,14 @@ def bind(obj, progress=None):
         [handle.vertex_group for handle in settings.handles],
         settings.roi_group,
     )
-    triangles = mesh_io.loop_triangles(obj.data)
-    if len(triangles) == 0:
-        raise DeformError(f"'{obj.name}' has no faces to deform")
+    triangles = triangles_of(obj)
+    options = options_for(obj)
     report(0.3)
     topology = mesh_io.topology_signature(obj.data)
     session.trust_topology(obj.data.name, mesh_io.element_counts(obj.data), topology)
     try:
         binding = session.Binding.build(
-            rest, triangles, roles, topology, len(settings.handles), **solver_settings(settings)
+            rest, triangles, roles, topology, len(settings.handles), options
         )
     except ValueError as error:
         raise DeformError(f"cannot bind '{obj.name}': {error}") from error
@@ -283,14 +139,12 @@ def bind(obj, progress=None):
 
     with handlers_paused():
         if not rest_stored:
-            store_rest(obj, rest)
-        mesh_io.write_point_ints(obj.data, ROLE_ATTRIBUTE, roles)
+            stored.store_rest(obj, rest)
+        stored.store_roles(obj, roles)
         for handle, pose in zip(settings.handles, reference_poses, strict=True):
-            _set_reference(handle, pose)
-            handle.bound_group = handle.vertex_group
-            handle.bound_empty = handle.empty
-            handle.bound_empty_recorded = True
-        write_deformed(obj, rest)
+            stored.set_reference(handle, pose)
+            stored.record_bound(handle)
+        stored.write_shape(obj, rest)
         session.store(obj, binding)
         settings.is_bound = True
         settings.overlap_count = overlap
@@ -321,28 +175,24 @@ def rebind_from_file(obj):
     """
     settings = obj.laplace_deform
     mesh = obj.data
-    roles = mesh_io.read_point_ints(mesh, ROLE_ATTRIBUTE)
-    if roles is None or not has_stored_rest(obj):
-        raise DeformError(f"'{obj.name}' lost its stored binding data: Bind again")
-    rest = rest_positions(obj)
-    # rest_positions has just verified what current_topology would, so its result is
-    # trusted as is: verifying again would hash the faces and sign the positions twice.
-    topology = mesh[REST_TOPOLOGY_KEY]
-    session.trust_topology(mesh.name, mesh_io.element_counts(mesh), topology)
-    handle_count = int(roles.max()) - ROLE_FIRST_HANDLE + 1
-    if handle_count != len(settings.handles):
+    saved = stored.read(obj)
+    # read has just verified what current_topology would, so its result is trusted
+    # as is: verifying again would hash the faces and sign the positions twice.
+    session.trust_topology(mesh.name, mesh_io.element_counts(mesh), saved.topology)
+    if saved.handle_count != len(settings.handles):
         raise DeformError(
-            f"'{obj.name}' was bound with {max(handle_count, 0)} handle(s) and now has "
+            f"'{obj.name}' was bound with {saved.handle_count} handle(s) and now has "
             f"{len(settings.handles)}: Bind again"
         )
+    options = options_for(obj)
     try:
         binding = session.Binding.build(
-            rest,
+            saved.rest,
             mesh_io.loop_triangles(mesh),
-            roles,
-            topology,
-            handle_count,
-            **solver_settings(settings),
+            saved.roles,
+            saved.topology,
+            saved.handle_count,
+            options,
         )
     except ValueError as error:
         raise DeformError(f"cannot rebind '{obj.name}': {error}") from error
@@ -355,16 +205,16 @@ def current_binding(obj):
     """The session's binding of `obj` for its current topology and settings.
 
     Rebuilt from the file when there is none (after loading or undo) or when
-    the solver settings (method, weights, constraints, iterations, tolerance,
-    negative weights, backend, lse solver) changed since it was built: those apply
-    at the next update, while groups and handles need Bind again.
+    a solver setting or preference that matters to its method changed since it
+    was built (``DeformOptions.relevant``): those apply at the next update, while
+    groups and handles need Bind again.
     """
     binding = session.lookup_any(obj)
     # A rebuild verifies the topology and positions itself, so they are checked here
     # only to keep a binding: checking first would read and sign the positions twice.
     if (
         binding is None
-        or binding.options != solver_settings(obj.laplace_deform)
+        or not binding.fits(options_for(obj))
         or binding.topology != current_topology(obj)
     ):
         binding = rebind_from_file(obj)
@@ -381,11 +231,11 @@ def _live_state(obj, depsgraph):
     check_bound_handles(obj)
     deltas, local_matrices = handle_deltas(obj, depsgraph)
     cached = session.lookup_any(obj)
-    if cached is not None and cached.options != solver_settings(settings):
+    if cached is not None and not cached.fits(options_for(obj)):
         return deltas, local_matrices, True  # a solver setting changed: show its result now
     due = not all(
-        is_recorded(handle.solved_matrix)
-        and matrices_close(current, matrix_from_row_major(handle.solved_matrix))
+        stored.is_recorded(handle.solved_matrix)
+        and matrices_close(current, stored.pose(handle.solved_matrix))
         for handle, current in zip(settings.handles, local_matrices, strict=True)
     )
     return deltas, local_matrices, due
@@ -428,10 +278,10 @@ def solve_live(obj, depsgraph=None, force=False, warm_start=None):
             positions = binding.solve(deltas, warm_start=warm_start)
         except ValueError as error:  # an iterative solve that did not converge
             raise DeformError(f"cannot solve '{obj.name}': {error}") from error
-    write_deformed(obj, positions)
+    stored.write_shape(obj, positions)
     with handlers_paused():
         for handle, current in zip(settings.handles, local_matrices, strict=True):
-            handle.solved_matrix = current.ravel()
+            stored.set_solved(handle, current)
         _record_stats(settings, binding)
         if settings.status:
             settings.status = ""
@@ -442,15 +292,15 @@ def reset(obj):
     """Back to the rest shape, and the Empties back to their bind transforms."""
     check_writable(obj)
     settings = obj.laplace_deform
-    if not has_stored_rest(obj):
+    if not stored.has_rest(obj):
         raise DeformError(f"'{obj.name}' has no stored rest shape: it was never deformed")
-    rest = rest_positions(obj)
+    rest = stored.rest_positions(obj)
     world = np.array(obj.matrix_world)
     with handlers_paused():
-        write_deformed(obj, rest)
+        stored.write_shape(obj, rest)
         for handle in settings.handles:
-            if handle.empty is not None and is_recorded(handle.bind_matrix):
-                bind_world = world @ matrix_from_row_major(handle.bind_matrix)
+            if handle.empty is not None and stored.is_recorded(handle.bind_matrix):
+                bind_world = world @ stored.pose(handle.bind_matrix)
                 handle.empty.matrix_world = mathutils.Matrix(bind_world.tolist())
                 handle.solved_matrix = handle.bind_matrix
         settings.status = ""
@@ -465,7 +315,7 @@ def unbind(obj):
     check_writable(obj)
     warning = None
     try:
-        rest = rest_positions(obj) if has_stored_rest(obj) else None
+        rest = stored.rest_positions(obj) if stored.has_rest(obj) else None
     except DeformError:
         rest = None
         warning = (
@@ -474,7 +324,7 @@ def unbind(obj):
         )
     with handlers_paused():
         if rest is not None:
-            write_deformed(obj, rest)
+            stored.write_shape(obj, rest)
         _forget(obj)
     return warning
 
@@ -493,8 +343,7 @@ def apply(obj):
 
 def _forget(obj):
     session.forget(obj)
-    drop_rest(obj)
-    mesh_io.remove_attribute(obj.data, ROLE_ATTRIBUTE)
+    stored.drop(obj)
     settings = obj.laplace_deform
     settings.is_bound = False
     settings.overlap_count = 0

@@ -1,16 +1,18 @@
-"""Operators under ``bpy.ops.laplace``: thin wrappers that read settings, call, report.
+"""Operators under ``bpy.ops.laplace``: thin wrappers that poll, call the scripting API, report.
 
-Each turns a ``DeformError`` into ``report({'ERROR'}, …)`` and ``{'CANCELLED'}``
-(in background mode a script sees ``RuntimeError("Error: …")``); the called
-function has then written nothing.
+Bind, Unbind, Deform, Reset and Apply call ``api``'s functions of the same
+names on the active mesh object. Each turns a ``DeformError`` into
+``report({'ERROR'}, …)`` and ``{'CANCELLED'}`` (in background mode a script
+sees ``RuntimeError("Error: …")``); the called function has then written nothing.
 """
 
 import bpy
 import numpy as np
 from mathutils import Matrix, Vector
 
-from . import binding, mesh_io, preferences
-from .api import DeformError, deform_object
+from . import api, mesh_io, poses, preferences
+from .errors import DeformError
+from .options import setting_values
 
 
 def _active_mesh(context):
@@ -77,7 +79,7 @@ class LAPLACE_OT_add_handle(_ObjectOperator, bpy.types.Operator):
             handle.empty = empty
             # The Empty's pose now stands for the rest shape: the reference of later moves.
             context.view_layer.update()
-            binding.record_reference(obj, handle)
+            poses.record_reference(obj, handle)
             settings.active_handle_index = len(settings.handles) - 1
         finally:
             bpy.ops.object.mode_set(mode="EDIT")
@@ -122,22 +124,18 @@ class LAPLACE_OT_bind(_ObjectOperator, bpy.types.Operator):
         window_manager = context.window_manager
         window_manager.progress_begin(0.0, 1.0)
         try:
-            bound = binding.bind(obj, progress=window_manager.progress_update)
+            info = api.bind(obj, progress=window_manager.progress_update)
         finally:
             window_manager.progress_end()
-        stats = bound.deformer.stats
-        settings = obj.laplace_deform
         overlap = (
-            f", {settings.overlap_count} anchor vertices taken over by handles"
-            if settings.overlap_count
-            else ""
+            f", {info['overlap']} anchor vertices taken over by handles" if info["overlap"] else ""
         )
-        solver = f"{stats.backend}, {stats.lse_solver}" if stats.lse_solver else stats.backend
-        if settings.status:  # bound, but the Empties' current poses did not solve
-            self.report({"WARNING"}, settings.status)
+        solver = ", ".join(name for name in (info["backend"], info["lse_solver"]) if name)
+        if info["status"]:  # bound, but the Empties' current poses did not solve
+            self.report({"WARNING"}, info["status"])
         return (
-            f"Bound '{obj.name}': {stats.unknowns} unknowns, {len(settings.handles)} handle(s) "
-            f"in {stats.bind_seconds:.3f} s ({solver}){overlap}"
+            f"Bound '{obj.name}': {info['unknowns']} unknowns, {info['handles']} handle(s) "
+            f"in {info['bind_seconds']:.3f} s ({solver}){overlap}"
         )
 
 
@@ -148,7 +146,7 @@ class LAPLACE_OT_unbind(_ObjectOperator, bpy.types.Operator):
     bl_label = "Unbind"
 
     def run(self, _context, obj):
-        warning = binding.unbind(obj)
+        warning = api.unbind(obj)
         if warning:
             self.report({"WARNING"}, warning)
             return None
@@ -163,23 +161,17 @@ class LAPLACE_OT_deform(_ObjectOperator, bpy.types.Operator):
 
     def run(self, _context, obj):
         settings = obj.laplace_deform
-        binding.check_handles(obj)
-        deltas, _ = binding.handle_deltas(obj)
-        info = deform_object(
+        poses.check_handles(obj)
+        deltas, _ = poses.handle_deltas(obj)
+        info = api.deform_object(
             obj,
             anchors=settings.anchor_group,
             handles={
                 handle.vertex_group: delta
                 for handle, delta in zip(settings.handles, deltas, strict=True)
             },
-            method=settings.method,
             roi=settings.roi_group or None,
-            weights=settings.weights,
-            constraints=settings.constraints,
-            soft_weight=settings.soft_weight,
-            iterations=settings.iterations,
-            tolerance=settings.tolerance,
-            keep_negative_weights=settings.keep_negative_weights,
+            **setting_values(settings),
         )
         settings.bind_seconds = info["bind_seconds"]
         settings.solve_seconds = info["solve_seconds"]
@@ -199,7 +191,7 @@ class LAPLACE_OT_reset(_ObjectOperator, bpy.types.Operator):
     bl_label = "Reset"
 
     def run(self, _context, obj):
-        binding.reset(obj)
+        api.reset(obj)
         return f"Reset '{obj.name}' to its rest shape"
 
 
@@ -210,7 +202,7 @@ class LAPLACE_OT_apply(_ObjectOperator, bpy.types.Operator):
     bl_label = "Apply"
 
     def run(self, _context, obj):
-        binding.apply(obj)
+        api.apply(obj)
         return f"Applied: the current shape of '{obj.name}' is its new rest shape"
 
 

@@ -2,7 +2,7 @@
 
 import bpy
 
-from . import binding, session
+from . import lifecycle
 
 
 class LAPLACE_UL_handles(bpy.types.UIList):
@@ -86,8 +86,7 @@ class LAPLACE_PT_deform(bpy.types.Panel):
         stats.label(text=f"Solve: {settings.solve_seconds * 1000:.1f} ms")
         stats.label(text=f"Iterations: {settings.last_iterations}")
         stats.label(text=f"Largest residual: {settings.max_residual:.2e}")
-        cached = session.lookup_any(obj)
-        if cached is not None and cached.options != binding.solver_settings(settings):
+        if lifecycle.options_changed(obj):
             box.label(text="Solver settings changed: they apply at the next update", icon="INFO")
         if settings.status:
             box.label(text=settings.status, icon="ERROR")

@@ -25,8 +25,8 @@ from time import perf_counter
 
 import bpy
 
-from . import binding
-from .api import DeformError
+from . import lifecycle
+from .errors import DeformError
 from .guard import handlers_paused
 
 # Blender redraws the viewport at the display's rate, typically 60 Hz. A solve
@@ -81,11 +81,11 @@ def update(obj, depsgraph, warm_start=None, may_defer=False):
 
     With `may_defer` (the depsgraph handler's updates), a slow object whose
     handles moved is left to the timer when Blender is interactive; otherwise
-    it is solved now (``binding.solve_live``, a no-op if nothing moved).
+    it is solved now (``lifecycle.solve_live``, a no-op if nothing moved).
     """
     try:
         if may_defer and interactive() and is_slow(obj):
-            if binding.needs_solve(obj, depsgraph):
+            if lifecycle.needs_solve(obj, depsgraph):
                 defer(obj)
         else:
             _solve_timed(obj, depsgraph, warm_start)
@@ -131,9 +131,9 @@ def pending_names():
 
 
 def _solve_timed(obj, depsgraph, warm_start):
-    """``binding.solve_live``, measuring the wall time of a solve that happened."""
+    """``lifecycle.solve_live``, measuring the wall time of a solve that happened."""
     start = perf_counter()
-    if binding.solve_live(obj, depsgraph, warm_start=warm_start):
+    if lifecycle.solve_live(obj, depsgraph, warm_start=warm_start):
         _last_solve_seconds[obj.name] = perf_counter() - start
         if is_slow(obj):
             _slow.add(obj.name)

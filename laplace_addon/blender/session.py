@@ -1,86 +1,19 @@
 """What cannot live in a ``.blend``: factored deformers, for this Blender session.
 
-A ``Binding`` is kept per mesh object, keyed by the object's name and its
-topology signature (Python references to objects die on undo and file load;
-names and topology do not). The handlers drop every binding on load, undo and
-redo; the next live update rebuilds it from what the file holds: the rest
-shape and per-vertex roles in point attributes, the settings on the object.
-
-Per-vertex roles (the ``.laplace_role`` INT point attribute):
-
-    ROLE_OUTSIDE (-1)      outside the region of interest, never moves
-    ROLE_FREE (0)          solved for
-    ROLE_ANCHOR (1)        stays at rest
-    ROLE_FIRST_HANDLE + k  follows handle k (0-based, in the settings' order)
+A ``Binding`` is kept per mesh object, keyed by the object's ``session_uid``
+(Python references to objects die on undo and file load; the uid does not, and
+it survives renames, so a binding follows its object and never passes to
+another object given its old name). The handlers drop every binding on load,
+undo and redo; the next live update rebuilds it from what the file holds
+(``stored``): the rest shape and per-vertex roles, the settings on the object.
+Imports no ``bpy``.
 """
 
 import dataclasses
 
-import bpy
-import numpy as np
-
 from ..core import LaplacianDeformer
-
-ROLE_OUTSIDE = -1
-ROLE_FREE = 0
-ROLE_ANCHOR = 1
-ROLE_FIRST_HANDLE = 2
-
-REST_ATTRIBUTE = ".laplace_rest"
-ROLE_ATTRIBUTE = ".laplace_role"
-
-
-def vertex_roles(count, anchors, handle_sets, roi=None):
-    """Per-vertex roles from index sets; handle membership wins over anchors.
-
-    Parameters
-    ----------
-    count : int, number of vertices
-    anchors : int indices of the anchor group
-    handle_sets : list of int index arrays, one per handle (pairwise disjoint)
-    roi : optional int indices of the region of interest
-
-    Returns
-    -------
-    roles : (count,) int64, see the module docstring
-    overlap : int, anchor vertices that are also handle vertices
-    """
-    roles = np.full(count, ROLE_FREE, dtype=np.int64)
-    if roi is not None:
-        roles[:] = ROLE_OUTSIDE
-        roles[roi] = ROLE_FREE
-    roles[anchors] = ROLE_ANCHOR
-    in_handle = np.zeros(count, dtype=bool)
-    for number, members in enumerate(handle_sets):
-        roles[members] = ROLE_FIRST_HANDLE + number
-        in_handle[members] = True
-    overlap = int(np.count_nonzero(in_handle[np.asarray(anchors, dtype=np.int64)]))
-    return roles, overlap
-
-
-@dataclasses.dataclass
-class Constraints:
-    """The engine's view of a role array."""
-
-    anchors: np.ndarray  # int64 indices
-    handles: np.ndarray  # int64 indices, grouped by handle
-    handle_ids: np.ndarray  # for each entry of `handles`, the handle it belongs to
-    roi: np.ndarray | None  # int64 indices, or None for the whole mesh
-
-
-def constraints_from_roles(roles):
-    """Split a role array into anchors, handles (grouped, in handle order) and ROI."""
-    handle_vertices = np.flatnonzero(roles >= ROLE_FIRST_HANDLE)
-    # A stable sort by handle number keeps each handle's vertices in index order.
-    order = np.argsort(roles[handle_vertices], kind="stable")
-    handles = handle_vertices[order]
-    roi = np.flatnonzero(roles != ROLE_OUTSIDE) if np.any(roles == ROLE_OUTSIDE) else None
-    return Constraints(
-        anchors=np.flatnonzero(roles == ROLE_ANCHOR),
-        handles=handles,
-        handle_ids=roles[handles] - ROLE_FIRST_HANDLE,
-        roi=roi,
-    )
+from ..core.options import DeformOptions
+from .roles import Constraints, constraints_from_roles
 
 
 @dataclasses.dataclass
@@ -91,11 +24,14 @@ class Binding:
     constraints: Constraints
     topology: str
     handle_count: int
-    options: dict  # the LaplacianDeformer keyword arguments it was built with
+    options: DeformOptions  # the options it was built with
 
     @classmethod
-    def build(cls, rest, triangles, roles, topology, handle_count, **options):
-        """Bind: factor the system for `roles` (``LaplacianDeformer`` keyword `options`)."""
+    def build(cls, rest, triangles, roles, topology, handle_count, options):
+        """Bind: factor the system for `roles` with ``DeformOptions`` `options`.
+
+        rest : (n, 3) float64, triangles : (m, 3) int, roles : (n,) int (``roles``).
+        """
         constraints = constraints_from_roles(roles)
         deformer = LaplacianDeformer(
             rest,
@@ -105,9 +41,13 @@ class Binding:
             roi=constraints.roi,
             # Handles follow Empties, one affine map each: precompute the responses.
             affine_groups=constraints.handle_ids,
-            **options,
+            **options.as_dict(),
         )
         return cls(deformer, constraints, topology, handle_count, options)
+
+    def fits(self, options):
+        """Whether `options` build the same deformer as this binding's (``relevant``)."""
+        return self.options.relevant() == options.relevant()
 
     def solve(self, matrices, warm_start=True):
         """(n, 3) positions with handle k moved by ``matrices[k]`` from rest."""
@@ -142,8 +82,6 @@ def geometry_updated(mesh_names):
 
 
 def _key(obj):
-    # session_uid survives renames, so a binding follows its object and never
-    # passes to another object given its old name.
     return obj.session_uid
 
 
@@ -172,8 +110,3 @@ def clear():
     """Drop all bindings and trusted topologies (file load, undo, redo, unregister)."""
     _bindings.clear()
     _trusted_topology.clear()
-
-
-def bound_names():
-    """Names of the objects that have a binding in this session."""
-    return {obj.name for obj in bpy.data.objects if _key(obj) in _bindings}

@@ -6,7 +6,7 @@ import pytest
 bpy = pytest.importorskip("bpy", reason="the Blender layer tests need the bpy module")
 
 import laplace_addon  # noqa: E402 (after the bpy check, so a missing bpy skips)
-from laplace_addon.blender import binding, mesh_io  # noqa: E402
+from laplace_addon.blender import mesh_io, poses, session  # noqa: E402
 
 
 @pytest.fixture
@@ -92,8 +92,13 @@ def set_up_handles(obj, method="arap"):
     handle = settings.handles.add()
     handle.vertex_group = "tip"
     handle.empty = empty
-    binding.record_reference(obj, handle)  # as Add Handle does
+    poses.record_reference(obj, handle)  # as Add Handle does
     return empty
+
+
+def bound_names():
+    """Names of the objects that have a binding in this session."""
+    return {obj.name for obj in bpy.data.objects if session.lookup_any(obj) is not None}
 
 
 def activate(obj):

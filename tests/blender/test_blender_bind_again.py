@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from mathutils import Euler
 
-from laplace_addon.blender import binding, mesh_io
+from laplace_addon.blender import mesh_io, poses, stored
 from laplace_addon.core.rigid_fit import rigid_fit
 
 from .conftest import activate, add_empty, make_strip, set_up_handles
@@ -24,14 +24,14 @@ def posed(bound_lse_strip):
 def add_middle_handle(obj):
     """A second handle on the vertices across the middle of the strip, as Add Handle makes it."""
     shown = mesh_io.read_positions(obj.data)
-    along = binding.rest_positions(obj)[:, 0]
+    along = stored.rest_positions(obj)[:, 0]
     middle = np.flatnonzero(np.isclose(along, along[np.argmin(np.abs(along))]))
     mesh_io.set_vertex_group(obj, "middle", middle)
     empty = add_empty("Strip middle", shown[middle].mean(axis=0).tolist())
     handle = obj.laplace_deform.handles.add()
     handle.vertex_group = "middle"
     handle.empty = empty
-    binding.record_reference(obj, handle)
+    poses.record_reference(obj, handle)
     return handle, middle
 
 
@@ -39,7 +39,7 @@ def test_bind_again_keeps_the_pose_and_the_reference(posed):
     obj, empty = posed
     shown = mesh_io.read_positions(obj.data)
     reference = np.array(obj.laplace_deform.handles[0].bind_matrix)
-    rest = binding.rest_positions(obj)
+    rest = stored.rest_positions(obj)
     assert np.abs(shown - rest).max() > 0.5, "the strip is posed"
 
     assert bpy.ops.laplace.bind() == {"FINISHED"}
@@ -55,7 +55,7 @@ def test_bind_again_keeps_the_pose_and_the_reference(posed):
 def test_a_handle_added_mid_pose_holds_its_vertices_where_they_are_shown(posed):
     obj, _ = posed
     shown = mesh_io.read_positions(obj.data)
-    rest = binding.rest_positions(obj)
+    rest = stored.rest_positions(obj)
     handle, middle = add_middle_handle(obj)
 
     assert bpy.ops.laplace.bind() == {"FINISHED"}
@@ -86,7 +86,7 @@ def test_a_first_bind_takes_the_empties_where_they_are(addon):
     assert bpy.ops.laplace.bind() == {"FINISHED"}
 
     np.testing.assert_array_equal(mesh_io.read_positions(obj.data), rest)
-    pose = binding.local_matrix(obj, empty).ravel()
+    pose = poses.local_matrix(obj, empty).ravel()
     np.testing.assert_array_equal(np.array(obj.laplace_deform.handles[0].bind_matrix), pose)
 
 
@@ -162,7 +162,7 @@ def test_reset_after_a_handle_added_mid_pose_on_an_unevenly_scaled_object(addon)
     # The reference is a pose an Empty can take (no shear), so Reset puts it there exactly.
     np.testing.assert_allclose(np.array(handle.empty.matrix_world), reference, atol=1e-5)
     np.testing.assert_allclose(
-        mesh_io.read_positions(obj.data), binding.rest_positions(obj), atol=1e-5
+        mesh_io.read_positions(obj.data), stored.rest_positions(obj), atol=1e-5
     )
 
 

@@ -116,7 +116,7 @@ def test_a_slow_object_stays_deferred_until_a_solve_takes_under_half_a_frame(
     # Each live solve lasts the next of these on the scheduler's clock.
     durations = iter([1.5 * frame, 0.75 * frame, 0.25 * frame])
     clock = [0.0]
-    solve_live = scheduler.binding.solve_live
+    solve_live = scheduler.lifecycle.solve_live
 
     def timed_solve_live(*args, **kwargs):
         solved = solve_live(*args, **kwargs)
@@ -124,7 +124,7 @@ def test_a_slow_object_stays_deferred_until_a_solve_takes_under_half_a_frame(
             clock[0] += next(durations)
         return solved
 
-    monkeypatch.setattr(scheduler.binding, "solve_live", timed_solve_live)
+    monkeypatch.setattr(scheduler.lifecycle, "solve_live", timed_solve_live)
     monkeypatch.setattr(scheduler, "perf_counter", lambda: clock[0])
     height = empty.location.z
     calls = deform_calls(obj)

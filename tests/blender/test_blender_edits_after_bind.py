@@ -7,7 +7,7 @@ import bpy
 import numpy as np
 import pytest
 
-from laplace_addon.blender import binding, mesh_io, session
+from laplace_addon.blender import lifecycle, mesh_io, session
 from laplace_addon.blender.api import DeformError
 
 from .conftest import activate, make_strip, set_up_handles
@@ -122,7 +122,7 @@ def test_a_rebind_refuses_positions_changed_behind_laplaces_back(bound, cause):
         obj.laplace_deform.method = "naive"
 
     with pytest.raises(DeformError, match="were changed outside Laplace"):
-        binding.current_binding(obj)
+        lifecycle.current_binding(obj)
     np.testing.assert_allclose(positions(obj), edited, atol=1e-6)
 
 

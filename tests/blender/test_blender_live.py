@@ -9,7 +9,7 @@ from mathutils import Euler, Matrix
 
 from laplace_addon.blender import mesh_io
 
-from .conftest import activate, make_strip, set_up_handles
+from .conftest import activate, bound_names, make_strip, set_up_handles
 
 
 def groups(obj):
@@ -198,9 +198,8 @@ def test_save_reopen_and_move_again_rebinds_from_the_file(bound_strip, tmp_path)
     bpy.ops.wm.save_as_mainfile(filepath=path)
 
     bpy.ops.wm.open_mainfile(filepath=path)
-    from laplace_addon.blender import session
 
-    assert session.bound_names() == set()  # dropped on load
+    assert bound_names() == set()  # dropped on load
     obj, empty = bpy.data.objects["Strip"], bpy.data.objects["Strip tip"]
     np.testing.assert_allclose(mesh_io.read_positions(obj.data), deformed, atol=1e-6)
     assert obj.laplace_deform.is_bound and obj.laplace_deform.handles[0].empty == empty
@@ -211,7 +210,7 @@ def test_save_reopen_and_move_again_rebinds_from_the_file(bound_strip, tmp_path)
     np.testing.assert_allclose(
         mesh_io.read_positions(obj.data)[tip], rest[tip] + [0, 0, 2.0], atol=1e-5
     )
-    assert session.bound_names() == {"Strip"}
+    assert bound_names() == {"Strip"}
 
 
 def test_undo_after_a_live_move_gives_back_the_previous_shape(bound_strip):
@@ -395,7 +394,7 @@ def count_calls(monkeypatch, module, names):
 
 @pytest.mark.parametrize("cause", ["load", "settings change"])
 def test_a_rebind_reads_and_signs_the_positions_once(bound_strip, monkeypatch, cause):
-    from laplace_addon.blender import binding, session
+    from laplace_addon.blender import lifecycle, session
 
     obj, _ = bound_strip
     bpy.context.view_layer.update()  # bind's write arrives: the topology is no longer trusted
@@ -407,13 +406,13 @@ def test_a_rebind_reads_and_signs_the_positions_once(bound_strip, monkeypatch, c
         monkeypatch, mesh_io, ["read_positions", "positions_signature", "topology_signature"]
     )
 
-    rebuilt = binding.current_binding(obj)
+    rebuilt = lifecycle.current_binding(obj)
 
     assert calls == {"read_positions": 1, "positions_signature": 1, "topology_signature": 1}
     assert rebuilt.deformer.method == obj.laplace_deform.method
     # And the rebuilt binding's topology is trusted: the next update checks nothing again.
     calls.clear()
-    assert binding.current_binding(obj) is rebuilt
+    assert lifecycle.current_binding(obj) is rebuilt
     assert calls == {}
 
 

@@ -6,9 +6,9 @@ import pytest
 from mathutils import Matrix
 
 import laplace_addon
-from laplace_addon.blender import binding, mesh_io, session
+from laplace_addon.blender import lifecycle, mesh_io, session, stored
 
-from .conftest import activate, make_strip, set_up_handles
+from .conftest import activate, bound_names, make_strip, set_up_handles
 
 
 def test_add_handle_makes_a_group_and_an_empty_from_the_edit_mode_selection(addon):
@@ -74,7 +74,7 @@ def test_bind_then_unbind_restores_rest_and_frees_the_cache(addon):
     rest = mesh_io.read_positions(obj.data)
 
     assert bpy.ops.laplace.bind() == {"FINISHED"}
-    assert obj.laplace_deform.is_bound and session.bound_names() == {"Strip"}
+    assert obj.laplace_deform.is_bound and bound_names() == {"Strip"}
     assert obj.laplace_deform.bind_seconds > 0
     assert ".laplace_rest" in obj.data.attributes and ".laplace_role" in obj.data.attributes
     empty.location.z += 1.0
@@ -84,7 +84,7 @@ def test_bind_then_unbind_restores_rest_and_frees_the_cache(addon):
     assert bpy.ops.laplace.unbind() == {"FINISHED"}
 
     np.testing.assert_allclose(mesh_io.read_positions(obj.data), rest, atol=1e-6)
-    assert not obj.laplace_deform.is_bound and session.bound_names() == set()
+    assert not obj.laplace_deform.is_bound and bound_names() == set()
     assert ".laplace_rest" not in obj.data.attributes
     empty.location.z += 1.0
     bpy.context.view_layer.update()
@@ -96,20 +96,20 @@ def test_bind_takes_each_empty_pose_once(addon, monkeypatch):
     empty = set_up_handles(obj)
     activate(obj)
     posed = []
-    take_pose = binding.local_matrix
+    take_pose = lifecycle.local_matrix
 
     def counted_pose(mesh_object, handle_object, depsgraph=None):
         posed.append(handle_object.name)
         return take_pose(mesh_object, handle_object, depsgraph)
 
-    monkeypatch.setattr(binding, "local_matrix", counted_pose)
+    monkeypatch.setattr(lifecycle, "local_matrix", counted_pose)
 
-    binding.bind(obj)
+    lifecycle.bind(obj)
 
     # The pose that was checked for a zero scale is the one recorded.
     assert posed == [empty.name]
     np.testing.assert_allclose(
-        binding.matrix_from_row_major(obj.laplace_deform.handles[0].bind_matrix),
+        stored.pose(obj.laplace_deform.handles[0].bind_matrix),
         take_pose(obj, empty),
         atol=1e-6,
     )
@@ -134,7 +134,7 @@ def test_keep_negative_weights_reaches_the_engine_at_bind(addon):
         obj.laplace_deform.keep_negative_weights = keep
         assert bpy.ops.laplace.bind() == {"FINISHED"}
         bound = session.lookup_any(obj)
-        assert bound.options["keep_negative_weights"] is keep
+        assert bound.options.keep_negative_weights is keep
         assert bound.deformer.keep_negative_weights is keep
         empty.location.z += 0.5
         bpy.context.view_layer.update()

@@ -12,9 +12,9 @@ import bpy
 import numpy as np
 import pytest
 
-from laplace_addon.blender import mesh_io, session
+from laplace_addon.blender import mesh_io
 
-from .conftest import activate
+from .conftest import activate, bound_names
 
 FIXTURE = Path(__file__).with_name("fixtures") / "bound_scene_v1.blend"
 LIFT = 0.5
@@ -39,7 +39,7 @@ def test_the_saved_scene_opens_bound_and_posed(opened):
     obj, empty, _, tip = opened
     assert obj.laplace_deform.is_bound and obj.laplace_deform.method == "arap"
     assert obj.laplace_deform.handles[0].empty == empty
-    assert session.bound_names() == set()  # nothing factored until the first move
+    assert bound_names() == set()  # nothing factored until the first move
     np.testing.assert_allclose(mesh_io.read_positions(obj.data)[tip, 2], LIFT, atol=1e-6)
     np.testing.assert_array_equal(stored_rest(obj)[:, 2], 0.0)  # the flat grid
 
@@ -50,7 +50,7 @@ def test_the_first_move_rebinds_and_the_mesh_follows(opened):
     empty.location.z += 0.5
     bpy.context.view_layer.update()
 
-    assert session.bound_names() == {"Grid"}
+    assert bound_names() == {"Grid"}
     assert obj.laplace_deform.status == ""
     positions = mesh_io.read_positions(obj.data)
     # Hard constraints: the tip moved exactly as its Empty did, the anchors not at all.

@@ -1,0 +1,104 @@
+"""The checks every Blender entry point makes before it writes: the object, its groups, matrices.
+
+Each raises ``DeformError`` with a message for the user; nothing has been written then.
+"""
+
+import numpy as np
+
+from . import mesh_io
+from .errors import DeformError
+from .roles import ROLE_ANCHOR, vertex_roles
+
+
+def check_writable(obj):
+    """Raise ``DeformError`` unless Laplace can safely write `obj`'s vertex positions."""
+    if obj is None:
+        raise DeformError("no object given: select a mesh object")
+    if obj.type != "MESH":
+        raise DeformError(f"'{obj.name}' is a {obj.type.lower()}, not a mesh")
+    if obj.mode == "EDIT":
+        raise DeformError(
+            f"'{obj.name}' is in Edit Mode, where Blender discards written positions on "
+            "leaving it: switch to Object Mode first"
+        )
+    if obj.data.shape_keys is not None:
+        raise DeformError(
+            f"'{obj.name}' has shape keys, which override the positions Laplace writes: "
+            "apply or remove them first"
+        )
+    if len(obj.data.vertices) == 0:
+        raise DeformError(f"'{obj.name}' has no vertices")
+
+
+def _check_group(obj, name, role):
+    if not name:
+        raise DeformError(f"no {role} vertex group chosen for '{obj.name}'")
+    if name not in obj.vertex_groups:
+        raise DeformError(
+            f"'{obj.name}' has no vertex group '{name}' ({role}): was it deleted or renamed?"
+        )
+
+
+def selection_roles(obj, anchor_group, handle_groups, roi_group=None):
+    """(n,) int64 per-vertex roles (see ``roles``) and the anchor/handle overlap count.
+
+    Handle membership wins over anchors (Blender's Laplacian Deform modifier
+    wants anchors to include the handles, so users coming from it do this).
+    Two handles may not share vertices.
+    """
+    if not handle_groups:
+        raise DeformError(f"'{obj.name}' has no handles: add one first")
+    duplicates = {name for name in handle_groups if handle_groups.count(name) > 1}
+    if duplicates:
+        raise DeformError(f"vertex group(s) {sorted(duplicates)} used by more than one handle")
+    groups = [(anchor_group, "anchor"), *((name, "handle") for name in handle_groups)]
+    if roi_group:
+        groups.append((roi_group, "region"))
+    for name, role in groups:
+        _check_group(obj, name, role)
+    members = mesh_io.vertex_groups_indices(obj, [name for name, _ in groups])
+    for (name, role), indices in zip(groups, members, strict=True):
+        if len(indices) == 0:
+            raise DeformError(f"the {role} vertex group '{name}' of '{obj.name}' is empty")
+    anchors = members[0]
+    handle_sets = members[1 : 1 + len(handle_groups)]
+    roi = members[-1] if roi_group else None
+
+    count = len(obj.data.vertices)
+    membership = np.zeros(count, dtype=np.int64)
+    for indices in handle_sets:
+        membership[indices] += 1
+    shared = np.flatnonzero(membership > 1)
+    if len(shared):
+        raise DeformError(
+            f"handle vertex groups share {len(shared)} vertices (first: {int(shared[0])}): "
+            "each vertex may follow one handle only"
+        )
+    roles, overlap = vertex_roles(count, anchors, handle_sets, roi)
+    if not np.any(roles == ROLE_ANCHOR):
+        raise DeformError(
+            f"every vertex of the anchor group '{anchor_group}' is also in a handle group: "
+            "nothing would stay fixed"
+        )
+    return roles, overlap
+
+
+def triangles_of(obj):
+    """(m, 3) int triangles of `obj`'s mesh; ``DeformError`` when it has no faces."""
+    triangles = mesh_io.loop_triangles(obj.data)
+    if len(triangles) == 0:
+        raise DeformError(f"'{obj.name}' has no faces to deform")
+    return triangles
+
+
+def as_matrix(value, what):
+    """A (4, 4) float64 array from a ``mathutils.Matrix`` or nested sequences."""
+    try:
+        matrix = np.array([list(row) for row in value], dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise DeformError(f"{what} must be a 4×4 matrix, got {type(value).__name__}") from error
+    if matrix.shape != (4, 4):
+        raise DeformError(f"{what} must be a 4×4 matrix, got shape {matrix.shape}")
+    if not np.all(np.isfinite(matrix)):
+        raise DeformError(f"{what} contains NaN or infinite values")
+    return matrix

@@ -1,0 +1,141 @@
+"""Handle poses: where each handle's Empty stands, and the motion it asks of its vertices.
+
+Handle transforms are taken in the mesh object's local space: with W the mesh
+object's world matrix, E_k the Empty's and B_k the Empty's local matrix at
+bind (``W⁻¹ E_k`` then), handle k's vertices move by
+
+    D_k = (W⁻¹ E_k) B_k⁻¹
+
+applied to their rest positions. Moving the mesh object together with its
+Empties therefore deforms nothing; moving an Empty alone pulls its handle.
+The poses are stored on the handles (``stored``), as (4, 4) float64 matrices here.
+"""
+
+import numpy as np
+
+from ..core.rigid_fit import rigid_fit
+from . import mesh_io, stored
+from .errors import DeformError
+
+# Two handle matrices closer than this (relative to their size) count as equal:
+# an Empty's matrix comes back about 1e-7 off after an update that did not move it.
+MATRIX_TOLERANCE = 1e-5
+
+
+def matrices_close(a, b):
+    scale = max(1.0, float(np.abs(a).max()), float(np.abs(b).max()))
+    return float(np.abs(a - b).max()) <= MATRIX_TOLERANCE * scale
+
+
+def inverse(matrix, what):
+    """``matrix⁻¹``, or ``DeformError`` naming `what` when it is singular (a zero scale)."""
+    try:
+        return np.linalg.inv(matrix)
+    except np.linalg.LinAlgError:
+        raise DeformError(f"the transform of {what} is not invertible (a scale of 0?)") from None
+
+
+def local_matrix(obj, empty, depsgraph=None):
+    """The Empty's world matrix in the mesh object's local space, ``W⁻¹ E``."""
+    if depsgraph is not None:
+        obj, empty = obj.evaluated_get(depsgraph), empty.evaluated_get(depsgraph)
+    return inverse(np.array(obj.matrix_world), f"'{obj.name}'") @ np.array(empty.matrix_world)
+
+
+def record_reference(obj, handle):
+    """Take the handle's Empty pose now as the one that stands for the rest shape."""
+    stored.set_reference(handle, local_matrix(obj, handle.empty))
+
+
+def check_handles(obj):
+    """Raise ``DeformError`` unless every handle has an Empty and an existing vertex group."""
+    settings = obj.laplace_deform
+    if len(settings.handles) == 0:
+        raise DeformError(f"'{obj.name}' has no handles: add one first")
+    for number, handle in enumerate(settings.handles, start=1):
+        label = f"handle {number} ('{handle.vertex_group}')"
+        if handle.empty is None:
+            raise DeformError(f"{label} of '{obj.name}' has no Empty: was it deleted?")
+        if handle.vertex_group not in obj.vertex_groups:
+            raise DeformError(
+                f"{label} of '{obj.name}': the vertex group no longer exists (deleted or renamed?)"
+            )
+
+
+def check_bound_handles(obj):
+    """Raise ``DeformError`` unless each handle still has the vertex group and Empty of its bind.
+
+    The stored roles number the handles in their list order at bind: a handle
+    removed, added or pointed at another group would otherwise move the
+    vertices of the handle that held its place. A handle given another Empty
+    would measure that Empty's pose against the reference pose of the first.
+    """
+    for number, handle in enumerate(obj.laplace_deform.handles, start=1):
+        if handle.vertex_group != handle.bound_group:
+            was = f"'{handle.bound_group}'" if handle.bound_group else "no handle"
+            raise DeformError(
+                f"handle {number} of '{obj.name}' is '{handle.vertex_group}' but was {was} "
+                "at bind: Bind again"
+            )
+        if not stored.same_empty_as_bound(handle):
+            was = (
+                f"'{handle.bound_empty.name}'" if handle.bound_empty else "an object since deleted"
+            )
+            raise DeformError(
+                f"handle {number} of '{obj.name}' follows '{handle.empty.name}' but followed "
+                f"{was} at bind: Bind again"
+            )
+
+
+def kept_reference(settings, handle):
+    """The (4, 4) reference pose a Bind keeps for `handle`, or None when it needs a new one.
+
+    Binding again an object that is bound (to add a handle, or after changing a
+    group) keeps the reference poses of the handles that are unchanged since,
+    so that their Empties' current poses still mean what they meant and the
+    shape does not jump back to rest.
+    """
+    unchanged = (
+        settings.is_bound
+        and handle.vertex_group == handle.bound_group
+        and stored.same_empty_as_bound(handle)
+        and stored.is_recorded(handle.bind_matrix)
+    )
+    return stored.pose(handle.bind_matrix) if unchanged else None
+
+
+def reference_holding_shown(obj, handle, current, rest, shown):
+    """The (4, 4) reference pose that holds the handle's vertices where the mesh shows them.
+
+    With F the rigid motion that best maps the vertices' rest positions onto
+    their shown ones, fitted in world space, the reference W⁻¹ F⁻¹ W · current
+    (W the mesh object's world matrix) makes the handle's motion W⁻¹ F W at the
+    Empty's current pose. In world space the reference is F⁻¹ times the Empty's
+    world matrix, a pose an Empty can take even when the mesh object is scaled
+    unevenly (where a local-space fit would ask Reset for a sheared Empty).
+    """
+    world = np.array(obj.matrix_world)
+    vertices = mesh_io.vertex_group_indices(obj, handle.vertex_group)
+
+    def in_world(points):
+        return points[vertices] @ world[:3, :3].T + world[:3, 3]
+
+    shown_by = rigid_fit(in_world(rest), in_world(shown))
+    return np.linalg.inv(world) @ np.linalg.inv(shown_by) @ world @ current
+
+
+def handle_deltas(obj, depsgraph=None):
+    """(k, 4, 4) local-space motions D_k of the handles since bind, and the (k, 4, 4) poses."""
+    settings = obj.laplace_deform
+    locals_, deltas = [], []
+    for handle in settings.handles:
+        if not stored.is_recorded(handle.bind_matrix):
+            raise DeformError(
+                f"handle '{handle.vertex_group}' of '{obj.name}' has no reference pose yet: "
+                "Bind (or Apply) records where its Empty stands for the rest shape"
+            )
+        current = local_matrix(obj, handle.empty, depsgraph)
+        locals_.append(current)
+        reference = inverse(stored.pose(handle.bind_matrix), f"'{handle.empty.name}' at bind")
+        deltas.append(current @ reference)
+    return np.stack(deltas), np.stack(locals_)
