@@ -2,32 +2,26 @@
 
 ``laplace_addon.core`` is the engine (numpy/scipy only) and never imports ``bpy``;
 ``laplace_addon.blender`` is the Blender layer, imported only by ``register``
-and by the first use of ``deform_object``, so the engine and the command line
+and by the first use of the scripting API, so the engine and the command line
 work without Blender.
 
-Installed as an extension this package is ``bl_ext.<repository>.laplace_deform.laplace_addon``;
-``register`` also makes it importable as plain ``laplace_addon`` (unless a
-``laplace_addon`` is already importable), so that scripts read the same
-either way: ``import laplace_addon; laplace_addon.deform_object(...)``.
+From a checkout this package is ``laplace_addon``. Installed as an extension it is
+``bl_ext.<repository>.laplace_deform.laplace_addon`` and nothing else: an
+extension may add no top-level module (Blender lists one as a policy
+violation), so scripts import it under that name, e.g.
+``from bl_ext.user_default.laplace_deform import laplace_addon``.
 """
-
-import importlib.util
-import sys
-
-_PUBLIC_NAME = "laplace_addon"
 
 
 def register():
     from . import blender
 
     blender.register()
-    _alias_for_scripts()
 
 
 def unregister():
     from . import blender
 
-    _remove_script_alias()
     blender.unregister()
 
 
@@ -41,31 +35,3 @@ def __getattr__(name):
 
         return getattr(api, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def _alias_for_scripts():
-    if __name__ == _PUBLIC_NAME or _PUBLIC_NAME in sys.modules:
-        return
-    if importlib.util.find_spec(_PUBLIC_NAME) is not None:
-        return
-    # Alias the loaded submodules too, so `import laplace_addon.core` finds these
-    # modules instead of loading a second copy under the public name.
-    prefix = __name__ + "."
-    for name, module in list(sys.modules.items()):
-        if name == __name__ or name.startswith(prefix):
-            sys.modules[_PUBLIC_NAME + name[len(__name__) :]] = module
-
-
-def _remove_script_alias():
-    if __name__ == _PUBLIC_NAME:
-        return
-    own = sys.modules[__name__]
-    if sys.modules.get(_PUBLIC_NAME) is not own:
-        return
-    prefix = __name__ + "."
-    for name in [
-        name for name in sys.modules if name == _PUBLIC_NAME or name.startswith("laplace_addon.")
-    ]:
-        module = sys.modules[name]
-        if module is own or getattr(module, "__name__", "").startswith(prefix):
-            del sys.modules[name]

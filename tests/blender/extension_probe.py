@@ -1,12 +1,15 @@
 """Run by the packaging test in a clean interpreter: install the built zip, use it, report.
 
-    BLENDER_USER_RESOURCES=<empty folder> python -I extension_probe.py ZIP
+    BLENDER_USER_RESOURCES=<empty folder> python -I extension_probe.py ZIP [--exit-enabled]
 
 Once bpy and numpy (which Blender provides) are loaded, the test environment's
 site-packages leave ``sys.path``, so scipy, cholespy and ``laplace_addon`` can
 only come from the installed extension. Prints one line ``RESULT {json}``.
+With ``--exit-enabled`` it stops after the first deform and exits with the
+add-on still enabled, as a script run in ``blender -b`` does.
 """
 
+import importlib
 import json
 import os
 import sys
@@ -48,8 +51,10 @@ def main():
     import cholespy
     import scipy
 
-    import laplace_addon  # the alias the add-on sets up for scripts
-    from laplace_addon.blender import mesh_io, session
+    # As the README's Scripting section says scripts import it.
+    laplace_addon = importlib.import_module(PACKAGE + ".laplace_addon")
+    mesh_io = importlib.import_module(PACKAGE + ".laplace_addon.blender.mesh_io")
+    session = importlib.import_module(PACKAGE + ".laplace_addon.blender.session")
 
     report["scipy"], report["cholespy"] = scipy.__file__, cholespy.__file__
     report["laplace_addon"] = laplace_addon.__file__
@@ -68,6 +73,13 @@ def main():
         "max_residual": info["max_residual"],
         "tip_dz": float((moved[tip, 2] - rest[tip, 2]).mean()),
     }
+    import addon_utils
+
+    # Every module of the add-on is loaded now: the policy check sees them all.
+    report["warnings"] = addon_utils._extensions_warnings_get()
+    if "--exit-enabled" in sys.argv:
+        print("RESULT " + json.dumps(report))
+        return
 
     # The operators and the live handler of the installed add-on, with its preferences.
     bpy.context.preferences.addons[PACKAGE].preferences.backend = "superlu"
@@ -89,8 +101,6 @@ def main():
         "backend": binding.deformer.stats.backend,
         "tip_dz": float((moved[tip, 2] - rest[tip, 2]).mean()),
     }
-
-    import addon_utils
 
     addon_utils.disable(PACKAGE, default_set=True)
     report["after_disable"] = {

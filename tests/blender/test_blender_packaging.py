@@ -56,11 +56,15 @@ def test_built_zip_holds_only_the_addon_and_this_platforms_wheels(built_zip):
     assert not any("__pycache__" in name for name in names)
 
 
-def test_installed_extension_is_enabled_uses_its_wheels_and_deforms(built_zip, tmp_path):
+def run_probe(built_zip, tmp_path, *options):
+    """Run ``extension_probe.py`` in a fresh interpreter and Blender user folder.
+
+    Returns (its report, the process result, the user folder).
+    """
     user_resources = tmp_path / "blender-user"
     environment = {**os.environ, "BLENDER_USER_RESOURCES": str(user_resources)}
     result = subprocess.run(
-        [sys.executable, "-I", str(PROBE), str(built_zip)],
+        [sys.executable, "-I", str(PROBE), str(built_zip), *options],
         cwd=tmp_path,
         env=environment,
         capture_output=True,
@@ -70,7 +74,11 @@ def test_installed_extension_is_enabled_uses_its_wheels_and_deforms(built_zip, t
     )
     lines = [line for line in result.stdout.splitlines() if line.startswith("RESULT ")]
     assert result.returncode == 0 and lines, result.stdout[-3000:] + result.stderr[-3000:]
-    report = json.loads(lines[-1].removeprefix("RESULT "))
+    return json.loads(lines[-1].removeprefix("RESULT ")), result, user_resources
+
+
+def test_installed_extension_is_enabled_uses_its_wheels_and_deforms(built_zip, tmp_path):
+    report, result, user_resources = run_probe(built_zip, tmp_path)
 
     assert report["preloaded"] == []
     # package_install_files reports success even when enabling failed: check it is enabled.
@@ -84,6 +92,8 @@ def test_installed_extension_is_enabled_uses_its_wheels_and_deforms(built_zip, t
     assert report["api"]["backend"] == "cholmod"
     assert report["api"]["tip_dz"] == pytest.approx(1.0, abs=1e-5)
     assert report["api"]["max_residual"] < 1e-5
+    # No top-level module or sys.path entry of ours: Preferences shows no policy warning.
+    assert report["warnings"] == {}
     assert report["live"]["backend"] == "superlu"  # from the installed add-on's preferences
     assert report["live"]["tip_dz"] == pytest.approx(0.5, abs=1e-5)
     assert report["after_disable"] == {
