@@ -102,3 +102,11 @@ def test_installed_extension_is_enabled_uses_its_wheels_and_deforms(built_zip, t
         "script_alias": False,
         "handlers": 0,
     }
+
+
+def test_exiting_with_the_extension_enabled_prints_no_error(built_zip, tmp_path):
+    # The bpy module unregisters enabled extensions at exit, and so does the add-on's
+    # own atexit hook: whichever comes second must find nothing left to undo.
+    report, result, _ = run_probe(built_zip, tmp_path, "--exit-enabled")
+    assert PACKAGE in report["enabled"] and report["api"]["tip_dz"] == pytest.approx(1.0, abs=1e-5)
+    assert "Traceback" not in result.stderr and "Error" not in result.stderr, result.stderr[-3000:]

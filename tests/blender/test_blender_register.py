@@ -260,3 +260,14 @@ def test_root_shim_exposes_register_only_when_imported_as_a_package():
     import runpy
 
     assert "register" not in runpy.run_path(str(ROOT / "__init__.py"))
+
+
+def test_unregister_mirrors_register_and_is_idempotent(empty_scene):
+    laplace_addon.register()
+    laplace_addon.register()  # replaces the first registration, never stacks
+    assert set(handler_counts().values()) == {1}
+    laplace_addon.unregister()
+    laplace_addon.unregister()  # Blender's unregister, then the atexit one: nothing left
+    assert not hasattr(bpy.types.Object, "laplace_deform")
+    assert not hasattr(bpy.types, "LAPLACE_PT_deform")
+    assert set(handler_counts().values()) == {0}
