@@ -12,8 +12,18 @@ violation), so scripts import it under that name, e.g.
 ``from bl_ext.user_default.laplace_deform import laplace_addon``.
 """
 
+NUMPY_MISSING = (
+    "Laplace Deform needs numpy, which this Blender's Python lacks (Blender builds that use "
+    "the system Python, such as Debian's): install python3-numpy, or use a blender.org build"
+)
+
 
 def register():
+    try:
+        import numpy  # noqa: F401 (Blender bundles it; a system Python may not have it)
+    except ImportError:
+        # One line in Blender's report instead of an import chain through the whole add-on.
+        raise ImportError(NUMPY_MISSING) from None
     from . import blender
 
     blender.register()

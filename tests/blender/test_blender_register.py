@@ -262,6 +262,27 @@ def test_root_shim_exposes_register_only_when_imported_as_a_package():
     assert "register" not in runpy.run_path(str(ROOT / "__init__.py"))
 
 
+def test_register_without_numpy_says_so_in_one_line():
+    script = (
+        "import sys, traceback\n"
+        "import bpy\n"  # bpy loads first, as in Blender
+        "sys.modules['numpy'] = None\n"  # now `import numpy` raises ImportError
+        "import laplace_addon\n"
+        "try:\n"
+        "    laplace_addon.register()\n"
+        "except ImportError as error:\n"
+        "    print(''.join(traceback.format_exception_only(error)), end='')\n"
+        "    print('chained' if error.__cause__ or not error.__suppress_context__ else 'alone')\n"
+        "print(hasattr(bpy.types.Object, 'laplace_deform'))\n"
+    )
+    result = run_in_a_fresh_interpreter(script)
+    assert result.returncode == 0, result.stderr
+    message, chained, registered = result.stdout.splitlines()
+    assert message == f"ImportError: {laplace_addon.NUMPY_MISSING}"
+    assert "install python3-numpy" in message
+    assert (chained, registered) == ("alone", "False")
+
+
 def test_unregister_mirrors_register_and_is_idempotent(empty_scene):
     laplace_addon.register()
     laplace_addon.register()  # replaces the first registration, never stacks
