@@ -52,15 +52,23 @@ def test_built_zip_holds_only_the_addon_and_this_platforms_wheels(built_zip):
     assert not any("__pycache__" in name for name in names)
 
 
-def test_installed_extension_is_enabled_uses_its_wheels_and_deforms(built_zip, tmp_path):
+def run_probe(built_zip, tmp_path, *options):
+    """Run ``extension_probe.py`` in a fresh interpreter and Blender user folder.
+
+    Returns (its report, the process result, the user folder).
+    """
     user_resources = tmp_path / "blender-user"
     result = run_python(
-        "-I", PROBE, built_zip,
+        "-I", PROBE, built_zip, *options,
         cwd=tmp_path, environment={"BLENDER_USER_RESOURCES": str(user_resources)}, path=None,
     )  # fmt: skip
     lines = [line for line in result.stdout.splitlines() if line.startswith("RESULT ")]
     assert result.returncode == 0 and lines, result.stdout[-3000:] + result.stderr[-3000:]
-    report = json.loads(lines[-1].removeprefix("RESULT "))
+    return json.loads(lines[-1].removeprefix("RESULT ")), result, user_resources
+
+
+def test_installed_extension_is_enabled_uses_its_wheels_and_deforms(built_zip, tmp_path):
+    report, result, user_resources = run_probe(built_zip, tmp_path)
 
     assert report["preloaded"] == []
     # package_install_files reports success even when enabling failed: check it is enabled.
@@ -74,6 +82,8 @@ def test_installed_extension_is_enabled_uses_its_wheels_and_deforms(built_zip, t
     assert report["api"]["backend"] == "cholmod"
     assert report["api"]["tip_dz"] == pytest.approx(1.0, abs=1e-5)
     assert report["api"]["max_residual"] < 1e-5
+    # No top-level module or sys.path entry of ours: Preferences shows no policy warning.
+    assert report["warnings"] == {}
     assert report["live"]["backend"] == "superlu"  # from the installed add-on's preferences
     assert report["live"]["tip_dz"] == pytest.approx(0.5, abs=1e-5)
     assert report["after_disable"] == {
@@ -82,3 +92,11 @@ def test_installed_extension_is_enabled_uses_its_wheels_and_deforms(built_zip, t
         "script_alias": False,
         "handlers": 0,
     }
+
+
+def test_exiting_with_the_extension_enabled_prints_no_error(built_zip, tmp_path):
+    # The bpy module unregisters enabled extensions at exit, and so does the add-on's
+    # own atexit hook: whichever comes second must find nothing left to undo.
+    report, result, _ = run_probe(built_zip, tmp_path, "--exit-enabled")
+    assert PACKAGE in report["enabled"] and report["api"]["tip_dz"] == pytest.approx(1.0, abs=1e-5)
+    assert "Traceback" not in result.stderr and "Error" not in result.stderr, result.stderr[-3000:]
