@@ -35,7 +35,8 @@ def test_mesh_io_loads_without_the_ui():
         f"print(sorted(name for name in ({listed},) if name in sys.modules))\n"
     )
     assert result.returncode == 0, result.stderr
-    assert result.stdout.strip() == "[]"
+    # The last line: bpy 5.3 prints its colour management config on import.
+    assert result.stdout.splitlines()[-1] == "[]"
 
 
 def test_roles_and_session_import_without_bpy():

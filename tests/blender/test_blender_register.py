@@ -277,7 +277,8 @@ def test_register_without_numpy_says_so_in_one_line():
     )
     result = run_in_a_fresh_interpreter(script)
     assert result.returncode == 0, result.stderr
-    message, chained, registered = result.stdout.splitlines()
+    # The last lines: bpy 5.3 prints its colour management config on import.
+    message, chained, registered = result.stdout.splitlines()[-3:]
     assert message == f"ImportError: {laplace_addon.NUMPY_MISSING}"
     assert "install python3-numpy" in message
     assert (chained, registered) == ("alone", "False")
