@@ -15,6 +15,7 @@ means "not recorded"; Add Handle, Bind and Apply record them.
 import bpy
 
 from ..core import CONSTRAINTS, METHODS, WEIGHTS
+from ..core.options import SOFT_WEIGHT_RANGE
 
 _METHOD_ITEMS = {
     "naive": ("Naive", "The report's method: rest Laplacian coordinates, not rotation invariant"),
@@ -105,7 +106,8 @@ class LaplaceDeformSettings(bpy.types.PropertyGroup):
         name="Soft Weight",
         description="Penalty weight of anchors and handles with soft constraints",
         default=1.0,
-        min=1e-6,
+        min=SOFT_WEIGHT_RANGE[0],
+        max=SOFT_WEIGHT_RANGE[1],
         soft_max=100.0,
     )
     iterations: bpy.props.IntProperty(

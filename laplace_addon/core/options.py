@@ -31,7 +31,7 @@ LSE_SOLVERS = ("auto", "direct", "iterative")
 # longer holds the mesh in place against rounding (the system is singular to
 # working precision, translations go free); far above it the constraints are
 # hard in all but name and the system's condition number grows as w².
-_SOFT_WEIGHT_RANGE = (1e-3, 1e3)
+SOFT_WEIGHT_RANGE = (1e-3, 1e3)
 
 
 def _option(default, meaning, choices=None):
@@ -79,7 +79,7 @@ class DeformOptions:
             if choices is not None and value not in choices:
                 listed = ", ".join(repr(choice) for choice in choices)
                 raise ValueError(f"unknown {field.name} {value!r}: expected one of {listed}")
-        low, high = _SOFT_WEIGHT_RANGE
+        low, high = SOFT_WEIGHT_RANGE
         soft_weight = _number(self.soft_weight, "soft_weight")
         if not low <= soft_weight <= high:
             raise ValueError(
