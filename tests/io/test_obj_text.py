@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from laplace_addon.io import obj_text
 from laplace_addon.io.obj_text import ObjError, fan_triangles, obj_with_positions, parse_obj
 from tests.meshes import obj_bytes, tube
 from tests.meshes import shared_mesh_path as shared_mesh
@@ -91,3 +92,83 @@ def test_unused_vertices_of_a_real_scan_keep_their_index():
     np.testing.assert_array_equal(obj.vertices, expected)
     used = np.unique(obj.polygon_corners)
     assert len(obj.vertices) - len(used) == 1113
+
+
+# Whitespace as Python's bytes.split() knows it; the OBJ spec names space and tab.
+SEPARATORS = [b" ", b"\t", b"\x0c", b"\x0b", b"  ", b" \t"]
+
+
+def random_obj(seed):
+    """OBJ bytes with random separators, indentation, CRLF, comments and maybe a BOM,
+    and the vertices and 0-based triangles a line-by-line reader finds in it."""
+    rng = np.random.default_rng(seed)
+    vertices = rng.normal(size=(rng.integers(3, 40), 3)) * 10.0 ** rng.integers(-5, 6)
+    faces = rng.integers(0, len(vertices), size=(rng.integers(1, 30), 3))
+
+    def separator():
+        return SEPARATORS[rng.integers(len(SEPARATORS))]
+
+    def ending():
+        return b"\r\n" if rng.random() < 0.3 else b"\n"
+
+    lines = []
+    for vertex in vertices:
+        if rng.random() < 0.2:
+            lines.append(b"# a comment" + ending())
+        indent = separator() if rng.random() < 0.2 else b""
+        numbers = separator().join(repr(float(value)).encode() for value in vertex)
+        lines.append(indent + b"v" + separator() + numbers + ending())
+    for face in faces:
+        lines.append(
+            b"f" + separator() + separator().join(b"%d" % (i + 1) for i in face) + ending()
+        )
+    bom = b"\xef\xbb\xbf" if rng.random() < 0.5 else b""
+    return bom + b"".join(lines), vertices, faces
+
+
+@pytest.mark.parametrize("seed", range(40))
+@pytest.mark.parametrize("block_bytes", [1, 13, 1 << 20])
+def test_whitespace_bom_and_blocks_never_shift_a_vertex(seed, block_bytes, monkeypatch):
+    monkeypatch.setattr(obj_text, "_BLOCK_BYTES", block_bytes)
+    text, vertices, faces = random_obj(seed)
+    obj = parse_obj(text)
+    np.testing.assert_array_equal(obj.vertices, vertices)
+    np.testing.assert_array_equal(obj.triangles(), faces)
+    assert obj_with_positions(obj, obj.vertices) == text  # byte for byte, BOM included
+    moved = vertices * 2.0 + 1.0
+    again = parse_obj(obj_with_positions(obj, moved))
+    np.testing.assert_array_equal(again.vertices, moved)
+    assert again.prefix == obj.prefix
+
+
+def test_a_form_feed_or_vertical_tab_separates_coordinates():
+    obj = parse_obj(b"v 1\x0c2 3\nv 4 5\x0b6\nv 7 8 9\nf 1 2 3\n")
+    np.testing.assert_array_equal(obj.vertices, [[1, 2, 3], [4, 5, 6], [7, 8, 9]])
+
+
+def test_a_byte_order_mark_keeps_the_first_vertex():
+    obj = parse_obj(b"\xef\xbb\xbfv 1 2 3\nv 4 5 6\nv 7 8 9\nf 1 2 3\n")
+    np.testing.assert_array_equal(obj.vertices, [[1, 2, 3], [4, 5, 6], [7, 8, 9]])
+
+
+@pytest.mark.parametrize("index", [b"9223372036854775808", b"-99999999999999999999999"])
+def test_a_face_index_beyond_int64_is_an_obj_error(index):
+    with pytest.raises(ObjError, match="does not exist"):
+        parse_obj(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 " + index + b"\n", "bad.obj")
+
+
+@pytest.mark.slow
+def test_reading_and_rewriting_take_under_five_times_the_file_in_memory():
+    """tracemalloc sees numpy's buffers and Python's objects: the peak beyond the file itself."""
+    import tracemalloc
+
+    vertices, faces, _ = tube(rings=400, segments=250)  # 100k vertices, a 9 MB file
+    text = obj_bytes(vertices + 1e-3, faces)
+    tracemalloc.start()
+    try:
+        obj = parse_obj(text)
+        obj_with_positions(obj, obj.vertices * 2.0)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 5 * len(text), peak / len(text)
