@@ -113,16 +113,22 @@ def read_def(path):
 def read_indices(path, vertex_count, what="index file"):
     """The sorted, distinct int64 vertex indices listed in `path`, one per line.
 
-    Raises when the file is empty, holds a non-integer, or names a vertex
-    outside ``0 … vertex_count − 1``.
+    Raises when the file is empty, holds anything but an integer written as
+    one (``1e20`` and ``3.0`` are refused, not cast), or names a vertex outside
+    ``0 … vertex_count − 1``.
     """
-    values = _numbers(path, np.float64, what)
     name = os.fspath(path)
-    if len(values) == 0:
+    try:
+        indices = _numbers(path, np.int64, what)
+    except SelectionError:
+        raise SelectionError(f"{what} {name} holds something that is not a whole number") from None
+    except OverflowError:
+        raise SelectionError(
+            f"{what} {name} names a vertex beyond any mesh (the mesh has {vertex_count} "
+            f"vertices, 0 … {vertex_count - 1})"
+        ) from None
+    if len(indices) == 0:
         raise SelectionError(f"{what} {name} lists no vertex")
-    if not np.isfinite(values).all() or (values != np.round(values)).any():
-        raise SelectionError(f"{what} {name} holds a value that is not a whole number")
-    indices = values.astype(np.int64)
     outside = (indices < 0) | (indices >= vertex_count)
     if outside.any():
         raise SelectionError(

@@ -66,7 +66,10 @@ def test_index_file_with_comments_blanks_and_repeats(tmp_path):
         ("1\n10\n", "vertex 10 does not exist"),
         ("-1\n", "vertex -1 does not exist"),
         ("1.5\n", "not a whole number"),
-        ("one\n", "not a number"),
+        ("1e20\n", "not a whole number"),
+        ("3.0\n", "not a whole number"),
+        ("99999999999999999999\n", "beyond any mesh"),
+        ("one\n", "not a whole number"),
     ],
 )
 def test_bad_index_file(tmp_path, body, message):
