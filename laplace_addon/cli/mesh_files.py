@@ -226,5 +226,79 @@ class MeshSource:
                     )
         except RuntimeError as error:
             raise OSError(f"{path}: {_operator_message(error)}") from None
-        if not path.is_file():
-            raise OSError(f"{path}: Blender wrote nothing")
+        # Blender's exporters and save_as_mainfile report no short write (a full
+        # disk, a file-size limit): check what is on disk before it replaces anything.
+        verify_written(path, obj)
+
+
+def verify_written(path, obj):
+    """Raise ``OSError`` unless `path` holds a whole file of its format for mesh object `obj`.
+
+    STL (binary): exactly 84 + 50 bytes per triangle of its header's count.
+    PLY (binary): the header's vertex and face counts are the mesh's, and the
+    size is what those records take. OBJ: reads back with this package's reader
+    to the mesh's vertex count. ``.blend`` (compressed or not): Blender reads its
+    list of objects back, and `obj` is in it.
+    """
+    path = Path(path)
+    mesh = obj.data
+    target = path.suffix.lower()
+    if not path.is_file():
+        raise OSError(f"{path}: Blender wrote nothing")
+    size = path.stat().st_size
+    with open(path, "rb") as handle:
+        head = handle.read(4096)
+    if target == ".stl":
+        whole = size >= 84 and size == 84 + 50 * int.from_bytes(head[80:84], "little")
+    elif target == ".ply":
+        whole = _ply_size(head, mesh) == size
+    elif target == ".obj":
+        try:
+            whole = len(obj_text.read_obj(path).vertices) == len(mesh.vertices)
+        except obj_text.ObjError:
+            whole = False
+    else:
+        whole = obj.name in _blend_objects(path)
+    if not whole:
+        raise OSError(f"{path}: the file was not written completely (disk full or a size limit?)")
+
+
+def _blend_objects(path):
+    """The object names a ``.blend`` holds, read without loading it (none if it is unreadable)."""
+    bpy = _bpy()
+    try:
+        with quiet_output(), bpy.data.libraries.load(str(path)) as (contents, _):
+            return list(contents.objects)
+    except OSError:
+        return []
+
+
+_PLY_SIZES = {
+    "char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2,
+    "uint16": 2, "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4,
+    "double": 8, "float64": 8,
+}  # fmt: skip
+
+
+def _ply_size(head, mesh):
+    """The byte size a binary PLY with `head` must have for `mesh`, or -1 if it cannot."""
+    end = head.find(b"end_header\n")
+    if end < 0 or b"format binary" not in head[:end]:
+        return -1
+    size = end + len(b"end_header\n")
+    counts = {"vertex": len(mesh.vertices), "face": len(mesh.polygons)}
+    corners = len(mesh.loops)
+    element = None
+    for words in (line.split() for line in head[:end].decode("ascii", "replace").splitlines()):
+        if words[:1] == ["element"] and len(words) == 3:
+            element = words[1]
+            if counts.get(element) != int(words[2]):
+                return -1
+        elif words[:1] == ["property"] and element in counts:
+            if words[1] == "list" and element == "face":
+                size += counts["face"] * _PLY_SIZES[words[2]] + corners * _PLY_SIZES[words[3]]
+            elif words[1] in _PLY_SIZES:
+                size += counts[element] * _PLY_SIZES[words[1]]
+            else:
+                return -1
+    return size
