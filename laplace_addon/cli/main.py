@@ -9,9 +9,11 @@ one line on stderr with the exit code of :mod:`.options`.
 
 import dataclasses
 import json
+import math
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -27,8 +29,17 @@ PROGRAM = "laplace"
 
 
 def main(argv=None):
-    """Run the command line `argv` (default ``sys.argv[1:]``); return the exit code."""
-    argv = sys.argv[1:] if argv is None else argv
+    """Run the command line `argv` (default ``sys.argv[1:]``); return the exit code.
+
+    Warnings never reach stderr, which holds at most the one error line: what
+    they would warn of (an overflow, say) shows in the final finiteness check.
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return _main(sys.argv[1:] if argv is None else argv)
+
+
+def _main(argv):
     try:
         plan = options.parse(argv)
     except options.UsageError as error:
@@ -56,10 +67,33 @@ def main(argv=None):
     except OSError as error:
         progress.clear()
         return _fail(f"cannot write output: {error}; nothing written", options.EXIT_WRITE_FAILED)
+    except KeyboardInterrupt:
+        progress.clear()
+        return _fail("interrupted; nothing written", 130)
     progress.clear()
-    for job in jobs:
-        print(json.dumps(job.report) if plan.json else _summary(job.report), flush=True)
+    try:
+        for job in jobs:
+            print(
+                json.dumps(_json_safe(job.report), allow_nan=False)
+                if plan.json
+                else _summary(job.report),
+                flush=True,
+            )
+    except BrokenPipeError:
+        # The reader (``| head -1``) stopped listening; every output is written.
+        # Point stdout at /dev/null so that the interpreter's final flush cannot fail.
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, sys.stdout.fileno())
+        os.close(null)
     return options.EXIT_OK
+
+
+def _json_safe(report):
+    """`report` with every non-finite float as None (JSON has no NaN or infinity)."""
+    return {
+        key: None if isinstance(value, float) and not math.isfinite(value) else value
+        for key, value in report.items()
+    }
 
 
 def _fail(message, code):
@@ -108,6 +142,11 @@ def _deform(plan, index, progress):
     if not np.isfinite(targets).all():
         raise ValueError(f"{path}: the handle motion gives non-finite positions")
     positions, solve = _solve(deformer, targets, progress)
+    if not np.isfinite(positions).all():
+        raise ValueError(
+            "the deformation gave non-finite positions (the mesh's scale or the motion "
+            "is beyond what double precision holds); nothing written"
+        )
     stats = deformer.stats
     report = {
         "input": str(path),
@@ -198,24 +237,53 @@ def _solve(deformer, targets, progress):
 
 
 def _write_all(jobs, progress):
-    """Write every job to a temporary file beside its output, then rename them all."""
+    """Write every job beside its output, then put them all in place, or none.
+
+    Each output is first written to a temporary file in its own directory (so
+    the rename is atomic, and with the output's suffix, which exporters
+    check). Only when all are written does any replace its output; a file
+    replaced is kept aside until every rename succeeded, and put back if one
+    fails. Temporary names are short, whatever the output's name.
+    """
+    tag = f".laplace-{os.getpid()}"
     written = []
     try:
         for number, job in enumerate(jobs, start=1):
             progress.update(0.97, f"writing {job.output.name} ({number}/{len(jobs)})")
             job.output.parent.mkdir(parents=True, exist_ok=True)
-            # Same directory, so the rename is atomic; same suffix, so exporters accept it.
-            temporary = job.output.with_name(f".{job.output.name}.partial{job.output.suffix}")
+            temporary = job.output.with_name(f"{tag}-{number}.partial{job.output.suffix}")
             written.append(temporary)
             start = time.perf_counter()
             job.source.write(job.positions, temporary, y_up=job.y_up)
             job.report["write_seconds"] = time.perf_counter() - start
     except BaseException:
         for temporary in written:
-            Path(temporary).unlink(missing_ok=True)
+            temporary.unlink(missing_ok=True)
         raise
-    for temporary, job in zip(written, jobs, strict=True):
-        os.replace(temporary, job.output)
+    for job in jobs:
+        if job.output.is_dir():
+            raise IsADirectoryError(f"{job.output} is a directory")
+    placed = []  # (output, the file it replaced, moved aside, or None)
+    try:
+        for number, (temporary, job) in enumerate(zip(written, jobs, strict=True), start=1):
+            aside = None
+            if job.output.exists():
+                aside = job.output.with_name(f"{tag}-{number}.replaced{job.output.suffix}")
+                os.replace(job.output, aside)
+            placed.append((job.output, aside))
+            os.replace(temporary, job.output)
+    except BaseException:
+        for output, aside in reversed(placed):
+            if aside is not None:
+                os.replace(aside, output)
+            elif output.exists():
+                output.unlink()
+        for temporary in written:
+            temporary.unlink(missing_ok=True)
+        raise
+    for _, aside in placed:
+        if aside is not None:
+            aside.unlink(missing_ok=True)
 
 
 def _summary(report):
