@@ -210,11 +210,14 @@ class LaplacianDeformer:
             triangles=len(self.triangles),
             dropped_triangles=int(repeated.sum()),
         )
-        lower, upper = self.rest.min(axis=0), self.rest.max(axis=0)
-        self.diagonal = float(np.linalg.norm(upper - lower)) or 1.0
+        self._origin, self._unit = _frame(self.rest)
+        normalized = (self.rest - self._origin) / self._unit
+        self._normalized = normalized
+        normalized_diagonal = float(np.linalg.norm(np.ptp(normalized, axis=0))) or 1.0
+        self.diagonal = normalized_diagonal * self._unit
 
         if options.weights == "cotangent":
-            edges, edge_weights, mollified = cotangent_edge_weights(self.rest, self.triangles)
+            edges, edge_weights, mollified = cotangent_edge_weights(normalized, self.triangles)
         else:
             edges, edge_weights, mollified = uniform_edge_weights(self.triangles)
         self.stats.mollified_triangles = mollified
@@ -270,7 +273,7 @@ class LaplacianDeformer:
         if self.options.method == "lse" and len(unknown_indices):
             self._check_lse_pinning(unknown_indices, labels, component_count, pinned)
         problem = Problem(
-            rest=self.rest,
+            rest=self._normalized,
             triangles=self.triangles,
             anchors=self.anchors,
             handles=self.handles,
@@ -280,7 +283,7 @@ class LaplacianDeformer:
             soft_anchors=self.anchors[unknown[self.anchors]],
             edges=edges,
             edge_weights=self.edge_weights,
-            diagonal=self.diagonal,
+            diagonal=float(np.linalg.norm(np.ptp(self._normalized, axis=0))) or 1.0,
             affine_groups=self.affine_groups,
             affine_group_count=self.affine_group_count,
             keep_affine_responses=False,
@@ -298,7 +301,7 @@ class LaplacianDeformer:
         """LSE leaves a similarity free unless 3 non-collinear constraints hold each part."""
         parts = np.unique(labels[unknown])
         members = np.flatnonzero(pinned & np.isin(labels, parts))
-        points = (self.rest[members] - self.rest.mean(axis=0)) / self.diagonal
+        points = self._normalized[members]
         group = labels[members]
         sums = scatter_sum(group, points, component_count)[parts]
         outer = scatter_sum(group, points[:, :, None] * points[:, None, :], component_count)[parts]
@@ -353,7 +356,13 @@ class LaplacianDeformer:
             raise ValueError("deform_affine needs the affine_groups given at bind")
         transforms = validation.as_transforms(transforms, self.affine_group_count)
         targets = affine.transformed(self.rest[self.handles], self.affine_groups, transforms)
-        return self._deform(targets, warm_start, transforms)
+        # The same maps in the solvers' frame y = (x − o) / s: A y + (A o + t − o) / s.
+        linear, shift = transforms[:, :3, :3], transforms[:, :3, 3]
+        local = np.concatenate(
+            [linear, ((linear @ self._origin + shift - self._origin) / self._unit)[:, :, None]],
+            axis=2,
+        )
+        return self._deform(targets, warm_start, local)
 
     def deform(self, handle_targets, warm_start=True):
         """Deformed positions for the handle targets.
@@ -389,21 +398,51 @@ class LaplacianDeformer:
                 solver.reset()
             self.stats.energy = 0.0
         elif solver is not None:
+            local_targets = (targets - self._origin) / self._unit
             if transforms is not None and hasattr(solver, "deform_affine"):
-                displacement = solver.deform_affine(targets, transforms, warm_start)
+                displacement = solver.deform_affine(local_targets, transforms, warm_start)
             else:
-                displacement = solver.deform(targets, warm_start)
-            positions[self.unknown] = self.rest[self.unknown] + displacement
+                displacement = solver.deform(local_targets, warm_start)
+            positions[self.unknown] = self.rest[self.unknown] + self._unit * displacement
+            # Energies are quadratic in lengths: back from the solvers' frame.
+            self.stats.energy *= self._unit * self._unit
+            self.stats.energy_history = [
+                energy * self._unit * self._unit for energy in self.stats.energy_history
+            ]
         self.stats.deform_calls += 1
         self.stats.solve_seconds = time.perf_counter() - start
         self.stats.max_residual = self.residual(positions, targets)
         return positions
 
     def residual(self, positions, handle_targets):
-        """Largest distance of an anchor from rest or a handle from its target."""
-        errors = [np.linalg.norm(positions[self.handles] - handle_targets, axis=1)]
-        errors.append(np.linalg.norm(positions[self.anchors] - self.rest[self.anchors], axis=1))
-        return float(max((e.max() for e in errors if len(e)), default=0.0))
+        """Largest distance of an anchor from rest or a handle from its target.
+
+        Measured in units of the mesh's size and scaled back, so that the
+        squares of the norm neither overflow nor underflow.
+        """
+        gaps = [positions[self.handles] - handle_targets]
+        gaps.append(positions[self.anchors] - self.rest[self.anchors])
+        errors = [np.linalg.norm(gap / self._unit, axis=1) for gap in gaps]
+        return self._unit * float(max((e.max() for e in errors if len(e)), default=0.0))
+
+
+def _frame(rest):
+    """The origin o (3,) and unit s > 0 of the frame y = (x − o) / s every solver works in.
+
+    o is the centre of the bounding box and s its largest side, so the solvers
+    see a mesh of size 1 about 0 wherever and at whatever scale it sits: every
+    method is then translation and scale equivariant, an energy that is a
+    difference of O(size²) terms does not cancel against O(offset²) ones (ARAP
+    at UTM coordinates), and no area or squared length under- or overflows
+    (Heron's formula at 1e-90 or 1e160). Both come from min and max, which
+    neither round nor overflow.
+    """
+    lower, upper = rest.min(axis=0), rest.max(axis=0)
+    origin = 0.5 * lower + 0.5 * upper
+    unit = float(np.max(upper - lower))
+    if not unit > 0 or not np.isfinite(unit):
+        unit = float(np.max(np.abs(rest))) or 1.0
+    return origin, unit
 
 
 def _keywords(positional, keywords, **named):

@@ -24,7 +24,9 @@ class Problem:
 
     Attributes
     ----------
-    rest : (n, 3) float64 rest positions
+    rest : (n, 3) float64 rest positions in the solvers' frame, (V − o) / s with o
+        the bounding box's centre and s its largest side (deformer.py's
+        ``_frame``): every length a solver sees is O(1), wherever the mesh sits
     triangles : (m, 3) int64, without triangles that repeat an index
     anchors : (a,) int64 sorted anchor vertices
     handles : (h,) int64 handle vertices, in the order of ``deform``'s targets
@@ -34,7 +36,7 @@ class Problem:
     soft_anchors : (s,) int64, the anchors among the unknowns (soft constraints)
     edges : (k, 2) int64 unique edges, edge_weights : (k,) float64 their
         Laplacian weights (``options.weights``)
-    diagonal : float > 0, the rest bounding box's diagonal (1 if it is a point)
+    diagonal : float > 0, the bounding box's diagonal in that frame (1 to √3)
     affine_groups : (h,) int64 group of each handle, or None
     affine_group_count : int, groups in ``affine_groups`` (0 without)
     keep_affine_responses : whether the solver precomputes its responses to
