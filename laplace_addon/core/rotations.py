@@ -154,7 +154,17 @@ def _cayley_parameter(r, a):
     u1 = (c01 * g0 + c11 * g1 + c12 * g2) * inverse
     u2 = (c02 * g0 + c12 * g1 + c22 * g2) * inverse
     if not positive.all():
-        fallback = np.divide(0.5, magnitude + 1e-300, out=np.zeros_like(magnitude), where=~positive)
+        # Müller et al.'s ω = g / |tr B|, with |tr B| floored at ‖B‖_F ≥ |g| / 2: at
+        # tr B = 0 (a half turn from the identity, a mirrored planar cell) a
+        # rounding-sized g would otherwise give a step of 1e280 and overflow. The
+        # step stays at most a right angle; at a saddle it is negligible and the
+        # SVD finishes the matrix (``_refine_block``).
+        frobenius = np.sqrt(
+            b00 * b00 + b01 * b01 + b02 * b02 + b10 * b10 + b11 * b11
+            + b12 * b12 + b20 * b20 + b21 * b21 + b22 * b22
+        )  # fmt: skip
+        floor = np.maximum(magnitude, frobenius)
+        fallback = np.divide(0.5, floor, out=np.zeros_like(floor), where=~positive & (floor > 0))
         u0 += g0 * fallback
         u1 += g1 * fallback
         u2 += g2 * fallback
@@ -264,6 +274,11 @@ def closest_rotation_components(matrices, initial=None, step_tolerance=_STEP_TOL
     """
     if initial is None:
         initial = np.repeat(np.eye(3).reshape(9, 1), matrices.shape[1], axis=1)
+    # R depends on A_i's direction only: each is scaled to a largest entry of 1, so
+    # that the Newton step's cubic terms neither overflow nor underflow whatever
+    # the motion's size.
+    largest = np.abs(matrices).max(axis=0)
+    matrices = matrices / np.where(largest > 0, largest, 1.0)
     rotations, pending = refine_rotations(matrices, initial, step_tolerance=step_tolerance)
     if len(pending):
         rotations[:, pending] = to_components(

@@ -10,6 +10,7 @@ from laplace_addon.core import (
 )
 from tests.meshes import (
     diagonal,
+    grid,
     icosphere,
     read_botsch_case,
     read_shared_mesh,
@@ -226,3 +227,28 @@ def test_arap_does_not_slide_away_from_rest_on_meshes_with_obtuse_triangles(name
 
     assert abs(moved - vertices).max() <= 1.05 * move
     assert deformer.stats.energy >= 0.0
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize(
+    "motion",
+    [
+        rotation([1, 0, 0], 180),
+        rotation([0, 1, 0], 180),
+        np.diag([-1.0, 1, 1]),
+        np.diag([1.0, -1, 1]),
+    ],
+    ids=["half-turn-x", "half-turn-y", "mirror-x", "mirror-y"],
+)
+def test_arap_turns_or_mirrors_a_symmetric_planar_handle_exactly(motion):
+    # tr B = 0 at the harmonic guess's identity start: "SVD did not converge".
+    vertices, faces = grid(9, 9)
+    index = np.arange(81).reshape(9, 9)
+    handles = index[3:6, 6:].ravel()
+    center = vertices[handles].mean(axis=0)
+    targets = (vertices[handles] - center) @ motion.T + center
+    deformer = LaplacianDeformer(vertices, faces, index[:, 0], handles, method="arap")
+    moved = deformer.deform(targets)
+    assert np.isfinite(moved).all() and np.isfinite(deformer.stats.energy)
+    assert deformer.stats.max_residual <= 1e-12
+    assert deformer.stats.energy_history[-1] <= deformer.stats.energy_history[0]

@@ -1,6 +1,7 @@
 """Closest rotations (ARAP's local step) and the rotation-vector maps."""
 
 import numpy as np
+import pytest
 
 from laplace_addon.core import rotations as rotations_module
 from laplace_addon.core.rotations import (
@@ -150,3 +151,32 @@ def test_a_loose_step_tolerance_stops_after_one_step_with_a_quadratic_error():
     assert gap.max() <= 1e-6 * np.abs(matrices).max()
     _, strict_pending = refine_rotations(to_components(matrices), to_components(warm), max_steps=1)
     assert len(strict_pending) > 0, "the default tolerance asks for a second step here"
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_trace_zero_half_turns_and_mirrors_of_planar_cells_get_the_svd_rotation():
+    # A planar cell's covariance turned half a turn about an axis in its plane (or
+    # mirrored) has tr B = 0 from the identity; a rounding-sized antisymmetric part
+    # made the fallback step 1e280 and the SVD then failed on the overflow.
+    rng = np.random.default_rng(5)
+    planar = np.diag([1.0, 1.0, 0.0])
+    cases = [np.diag([1.0, -1.0, 0.0]), np.diag([-1.0, 1.0, 0.0]), np.diag([1.0, 1.0, -2.0])]
+    matrices = np.array([case + 1e-17 * rng.normal(size=(3, 3)) for case in cases] * 30)
+    matrices[::3] = matrices[::3] @ planar
+    exact = exact_closest_rotations(matrices)
+    found = closest_rotations(matrices)
+    assert np.isfinite(found).all()
+    np.testing.assert_allclose(objective(found, matrices), objective(exact, matrices), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(found), 1.0, atol=1e-12)
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize("scale", [1e-300, 1e-150, 1e150, 1e300])
+def test_closest_rotations_depend_on_the_direction_of_a_only(scale):
+    matrices = random_matrices(200, seed=8)
+    np.testing.assert_allclose(
+        closest_rotations(scale * matrices), closest_rotations(matrices), atol=1e-12
+    )
+    np.testing.assert_array_equal(
+        closest_rotations(np.zeros((4, 3, 3))), np.tile(np.eye(3), (4, 1, 1))
+    )
