@@ -7,6 +7,11 @@ than surfacing later as a singular factorization or a NaN.
 
 import numpy as np
 
+# A 4×4 affine map's bottom row is (0, 0, 0, 1); anything further from it than
+# rounding is a projective map, which moving points by their first three rows
+# would silently misapply.
+_AFFINE_BOTTOM_TOLERANCE = 1e-9
+
 
 def as_vertices(vertices, name="vertices"):
     """Return `vertices` as a C-contiguous (n, 3) float64 array of finite values."""
@@ -33,11 +38,10 @@ def as_triangles(triangles, vertex_count):
         raise ValueError(f"triangles must have shape (m, 3), got {array.shape}")
     if not np.issubdtype(array.dtype, np.integer):
         raise ValueError(f"triangles must hold integer vertex indices, got dtype {array.dtype}")
-    array = array.astype(np.int64, copy=False)
-    low, high = int(array.min()), int(array.max())
+    low, high = int(array.min()), int(array.max())  # before a uint64 cast could wrap
     if low < 0 or high >= vertex_count:
         raise ValueError(f"triangles index vertices {low}..{high}, outside 0..{vertex_count - 1}")
-    return np.ascontiguousarray(array)
+    return np.ascontiguousarray(array.astype(np.int64, copy=False))
 
 
 def as_indices(indices, vertex_count, name, unique=False):
@@ -48,6 +52,11 @@ def as_indices(indices, vertex_count, name, unique=False):
     """
     if indices is None:
         return np.empty(0, dtype=np.int64)
+    if isinstance(indices, str | bytes | dict):
+        raise ValueError(
+            f"{name} must be a list of vertex indices, got the {type(indices).__name__} "
+            f"{_shown(indices)}"
+        )
     array = np.asarray(indices)
     if array.size == 0:
         return np.empty(0, dtype=np.int64)
@@ -55,10 +64,11 @@ def as_indices(indices, vertex_count, name, unique=False):
         raise ValueError(f"{name} must be a 1-D list of vertex indices, got shape {array.shape}")
     if array.dtype == np.bool_ or not np.issubdtype(array.dtype, np.integer):
         raise ValueError(f"{name} must hold integer vertex indices, got dtype {array.dtype}")
-    array = array.astype(np.int64, copy=False)
+    # Bounds before the cast: a uint64 index of 2⁶³ or more would wrap negative.
     low, high = int(array.min()), int(array.max())
     if low < 0 or high >= vertex_count:
         raise ValueError(f"{name} index vertices {low}..{high}, outside 0..{vertex_count - 1}")
+    array = array.astype(np.int64, copy=False)
     if unique:
         distinct, counts = np.unique(array, return_counts=True)
         if (counts > 1).any():
@@ -88,6 +98,15 @@ def as_transforms(transforms, count):
         )
     if not np.isfinite(array).all():
         raise ValueError("transforms contain NaN or inf")
+    if array.shape[1] == 4:
+        bottom = array[:, 3] - [0.0, 0.0, 0.0, 1.0]
+        projective = np.flatnonzero(np.abs(bottom).max(axis=1) > _AFFINE_BOTTOM_TOLERANCE)
+        if len(projective):
+            first = int(projective[0])
+            raise ValueError(
+                f"transform {first} is projective, not affine: its bottom row is "
+                f"{np.array2string(array[first, 3], precision=6)}, not [0 0 0 1]"
+            )
     return array
 
 
@@ -97,3 +116,9 @@ def choice(value, name, options):
         listed = ", ".join(repr(option) for option in options)
         raise ValueError(f"unknown {name} {value!r}: expected one of {listed}")
     return value
+
+
+def _shown(value):
+    """`value`'s repr, cut to a length that fits a one-line message."""
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."

@@ -171,3 +171,15 @@ def test_bad_transforms_are_refused(tube_with_groups):
     )
     with pytest.raises(ValueError, match="affine_groups"):
         unbound.deform_affine(np.tile(np.eye(4), (3, 1, 1)))
+
+
+def test_projective_maps_are_refused(tube_with_groups):
+    case = tube_with_groups
+    bound = bind(case, "naive")
+    transforms = np.tile(np.eye(4), (3, 1, 1))
+    transforms[2, 3, 2] = 1.0  # bottom row 0 0 1 1: its last row would be ignored
+    with pytest.raises(ValueError, match=r"transform 2 is projective, not affine"):
+        bound.deform_affine(transforms)
+    transforms[2, 3] = [0.0, 0.0, 0.0, 2.0]  # a homogeneous scale is no affine map either
+    with pytest.raises(ValueError, match="projective"):
+        bound.deform_affine(transforms)
