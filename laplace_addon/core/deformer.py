@@ -399,11 +399,22 @@ class LaplacianDeformer:
             self.stats.energy = 0.0
         elif solver is not None:
             local_targets = (targets - self._origin) / self._unit
-            if transforms is not None and hasattr(solver, "deform_affine"):
-                displacement = solver.deform_affine(local_targets, transforms, warm_start)
-            else:
-                displacement = solver.deform(local_targets, warm_start)
-            positions[self.unknown] = self.rest[self.unknown] + self._unit * displacement
+            # An overflow is a motion too far for float64, not a result: it stops the
+            # solve with one clear error instead of warnings and a non-finite mesh.
+            try:
+                with np.errstate(over="raise", invalid="raise"):
+                    if transforms is not None and hasattr(solver, "deform_affine"):
+                        displacement = solver.deform_affine(local_targets, transforms, warm_start)
+                    else:
+                        displacement = solver.deform(local_targets, warm_start)
+                    positions[self.unknown] = self.rest[self.unknown] + self._unit * displacement
+            except FloatingPointError as error:
+                solver.reset()
+                reach = np.abs(local_targets).max()
+                raise ValueError(
+                    f"the handle targets lie up to {reach:.1e} times the mesh's size from it: "
+                    f"too far to solve in floating point ({error})"
+                ) from error
             # Energies are quadratic in lengths: back from the solvers' frame.
             self.stats.energy *= self._unit * self._unit
             self.stats.energy_history = [
@@ -417,13 +428,12 @@ class LaplacianDeformer:
     def residual(self, positions, handle_targets):
         """Largest distance of an anchor from rest or a handle from its target.
 
-        Measured in units of the mesh's size and scaled back, so that the
-        squares of the norm neither overflow nor underflow.
+        By ``hypot``, whose squares neither overflow nor underflow.
         """
         gaps = [positions[self.handles] - handle_targets]
         gaps.append(positions[self.anchors] - self.rest[self.anchors])
-        errors = [np.linalg.norm(gap / self._unit, axis=1) for gap in gaps]
-        return self._unit * float(max((e.max() for e in errors if len(e)), default=0.0))
+        errors = [np.hypot(np.hypot(gap[:, 0], gap[:, 1]), gap[:, 2]) for gap in gaps]
+        return float(max((e.max() for e in errors if len(e)), default=0.0))
 
 
 def _frame(rest):

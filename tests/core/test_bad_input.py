@@ -48,6 +48,16 @@ def bind(mesh, **changes):
         ({"lbfgs_memory": -1}, "lbfgs_memory must be a whole number"),
         ({"initial_guess": "random"}, "unknown initial_guess 'random'"),
         ({"roi": [0, 100]}, r"roi index vertices 0\.\.100"),
+        ({"handles": "tip"}, "handles must be a list of vertex indices, got the str 'tip'"),
+        ({"anchors": {"fixed": 1}}, "anchors must be a list of vertex indices, got the dict"),
+        (
+            {"handles": np.array([2**63 + 5], dtype=np.uint64)},
+            "handles index vertices 9223372036854775813",
+        ),
+        (
+            {"triangles": np.array([[0, 1, 2**63 + 1]], dtype=np.uint64)},
+            "triangles index vertices 0..9223372036854775809",
+        ),
     ],
 )
 def test_bad_arguments_are_value_errors(mesh, changes, message):
@@ -88,3 +98,24 @@ def test_lse_refuses_a_part_held_only_by_collinear_constraints():
     for method in ("naive", "arap"):
         deformer = LaplacianDeformer(vertices, faces, [], handles, method=method)
         assert np.isfinite(deformer.deform(vertices[handles] + 1.0)).all()
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize("method", ["naive", "lse", "arap"])
+@pytest.mark.parametrize("constraints", ["hard", "soft"])
+def test_a_motion_too_far_for_float64_is_one_error_without_warnings(mesh, method, constraints):
+    # 1e250 mesh sizes away, the energies' squares overflow: numpy printed its
+    # warnings and the result held inf; now the solve stops with one message.
+    vertices, _, _, handles = mesh
+    deformer = bind(mesh, method=method, constraints=constraints)
+    far = vertices[handles] * 3.0 + 1e250
+    try:
+        moved = deformer.deform(far)
+    except ValueError as error:
+        assert "too far to solve in floating point" in str(error)
+    else:
+        assert np.isfinite(moved).all()
+        assert deformer.stats.max_residual < np.inf
+    np.testing.assert_allclose(deformer.deform(vertices[handles]), vertices, atol=1e-10)
+    for shift in (1e8, 1e100):
+        assert np.isfinite(deformer.deform(vertices[handles] + shift)).all()
