@@ -30,7 +30,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from . import affine, validation
-from .laplacian import cotangent_edge_weights, uniform_edge_weights
+from .laplacian import cotangent_edge_weights, edge_index, uniform_edge_weights
 from .methods import SOLVERS
 from .options import DeformOptions
 from .problem import Problem
@@ -271,7 +271,7 @@ class LaplacianDeformer:
             unknown &= ~(anchor | handle)
         unknown_indices = np.flatnonzero(unknown)
         if self.options.method == "lse" and len(unknown_indices):
-            self._check_lse_pinning(unknown_indices, labels, component_count, pinned)
+            self._check_lse_pinning(unknown_indices, pinned)
         problem = Problem(
             rest=self._normalized,
             triangles=self.triangles,
@@ -297,24 +297,43 @@ class LaplacianDeformer:
             problem = dataclasses.replace(problem, keep_affine_responses=fits)
         return problem
 
-    def _check_lse_pinning(self, unknown, labels, component_count, pinned):
-        """LSE leaves a similarity free unless 3 non-collinear constraints hold each part."""
-        parts = np.unique(labels[unknown])
-        members = np.flatnonzero(pinned & np.isin(labels, parts))
-        points = self._normalized[members]
-        group = labels[members]
-        sums = scatter_sum(group, points, component_count)[parts]
-        outer = scatter_sum(group, points[:, :, None] * points[:, None, :], component_count)[parts]
-        counts = np.bincount(group, minlength=component_count)[parts][:, None, None]
-        mean = sums[:, :, None] / counts
-        covariance = outer / counts - mean * np.swapaxes(mean, 1, 2)
-        spread = np.linalg.eigvalsh(covariance)[:, 1]
-        collinear = int((spread <= 1e-14).sum())
+    def _check_lse_pinning(self, unknown, pinned):
+        """LSE leaves a similarity free unless 3 non-collinear points hold each part.
+
+        A part is a set of triangles connected through shared edges: two parts
+        that meet at one vertex (a bowtie) each turn and scale freely about it,
+        and the system is singular however the other part is held. The points
+        holding a part are its pinned vertices and the vertices it shares with
+        other parts. This null space is LSE's energy's own (a similarity of the
+        part leaves it unchanged), not the weights': mollifying degenerate
+        triangles, which keeps cotangent weights finite, cannot remove it.
+        """
+        triangles = self.triangles
+        parts, count = _edge_connected_parts(triangles, len(self.rest))
+        pairs = np.unique(
+            np.stack([np.repeat(parts, 3), triangles.ravel()], axis=1), axis=0
+        )  # (part, vertex), each once
+        shared = np.bincount(pairs[:, 1], minlength=len(self.rest)) > 1
+        moving = np.zeros(count, dtype=bool)
+        is_unknown = np.zeros(len(self.rest), dtype=bool)
+        is_unknown[unknown] = True
+        moving[pairs[is_unknown[pairs[:, 1]], 0]] = True
+        checked = np.flatnonzero(moving)
+        holding = pairs[(pinned | shared)[pairs[:, 1]] & moving[pairs[:, 0]]]
+        held = _spreads(holding[:, 0], self._normalized[holding[:, 1]], count)[checked]
+        own = _spreads(pairs[:, 0], self._normalized[pairs[:, 1]], count)[checked]
+        # Free: a part held at one point that has any extent (it turns about the
+        # point), or held on one line that it leaves (it turns about the line). A
+        # needle on its holding line turns nothing by more than its width.
+        at_a_point = (held[:, 2] <= 1e-14) & (own[:, 2] > 1e-14)
+        on_a_line = (held[:, 1] <= 1e-14) & (own[:, 1] > 1e-14)
+        collinear = int((at_a_point | on_a_line).sum())
         if collinear:
             raise ValueError(
                 "method 'lse' needs at least three non-collinear anchor or handle vertices "
-                f"in each movable part; {collinear} part(s) have fewer "
-                "(add anchors, or use 'arap' or 'naive')"
+                f"holding each movable part (triangles joined by edges); {collinear} part(s) "
+                "have fewer (add anchors, join parts that meet at one vertex, or use 'arap' "
+                "or 'naive')"
             )
 
     def _affine_groups(self, affine_groups):
@@ -434,6 +453,29 @@ class LaplacianDeformer:
         gaps.append(positions[self.anchors] - self.rest[self.anchors])
         errors = [np.hypot(np.hypot(gap[:, 0], gap[:, 1]), gap[:, 2]) for gap in gaps]
         return float(max((e.max() for e in errors if len(e)), default=0.0))
+
+
+def _edge_connected_parts(triangles, vertex_count):
+    """Each triangle's part, the triangles connected through shared edges: (m,) int64, count."""
+    edges, inverse = edge_index(triangles)
+    count = len(triangles)
+    corner_triangle = np.tile(np.arange(count), 3)
+    size = count + len(edges)
+    graph = sp.csr_matrix(
+        (np.ones(len(inverse)), (corner_triangle, count + inverse)), shape=(size, size)
+    )
+    _, labels = connected_components(graph, directed=False)
+    _, parts = np.unique(labels[:count], return_inverse=True)
+    return parts.ravel(), int(parts.max()) + 1 if count else 0
+
+
+def _spreads(groups, points, count):
+    """The eigenvalues (ascending, (count, 3)) of each group's point covariance; 0 if empty."""
+    counts = np.bincount(groups, minlength=count)[:, None, None]
+    safe = np.maximum(counts, 1)
+    mean = scatter_sum(groups, points, count)[:, :, None] / safe
+    outer = scatter_sum(groups, points[:, :, None] * points[:, None, :], count) / safe
+    return np.linalg.eigvalsh(outer - mean * np.swapaxes(mean, 1, 2))
 
 
 def _frame(rest):

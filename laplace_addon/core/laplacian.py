@@ -31,7 +31,7 @@ import scipy.sparse as sp
 MOLLIFY_FACTOR = 1e-5
 
 
-def _edge_index(triangles):
+def edge_index(triangles):
     """Each triangle's three edges (opposite corners 0, 1, 2) as rows of unique edges.
 
     Returns
@@ -58,7 +58,7 @@ def unique_edges(triangles):
     -------
     edges : (k, 2) int64 array, each row (i, j) with i < j, sorted, each edge once
     """
-    return _edge_index(triangles)[0]
+    return edge_index(triangles)[0]
 
 
 def half_cotangents(vertices, triangles):
@@ -117,7 +117,7 @@ def cotangent_edge_weights(vertices, triangles):
     mollified_count : int, triangles whose lengths were mollified
     """
     half_cot, mollified = half_cotangents(vertices, triangles)
-    edges, inverse = _edge_index(triangles)
+    edges, inverse = edge_index(triangles)
     weights = np.bincount(inverse, weights=half_cot.T.ravel(), minlength=len(edges))
     return edges, weights, int(mollified.sum())
 

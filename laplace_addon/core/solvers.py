@@ -19,6 +19,11 @@ triangle only (half the memory while the factor is being built), and B an
 broken install only narrows the choice of backend.
 """
 
+import contextlib
+import os
+import sys
+import tempfile
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -58,13 +63,14 @@ class CholmodFactorization:
         lower.sort_indices()
         self.size = lower.shape[0]
         try:
-            self._solver = CholeskySolverD(
-                self.size,
-                lower.indptr.astype(np.int32, copy=False),
-                lower.indices.astype(np.int32, copy=False),
-                np.ascontiguousarray(lower.data, dtype=np.float64),
-                MatrixType.CSR,
-            )
+            with _stdout_kept_from_cholmod():
+                self._solver = CholeskySolverD(
+                    self.size,
+                    lower.indptr.astype(np.int32, copy=False),
+                    lower.indices.astype(np.int32, copy=False),
+                    np.ascontiguousarray(lower.data, dtype=np.float64),
+                    MatrixType.CSR,
+                )
         except ValueError as error:
             raise ValueError(f"the system matrix is not positive definite ({error})") from error
 
@@ -73,6 +79,33 @@ class CholmodFactorization:
         solution = np.empty_like(rhs)
         self._solver.solve(rhs, solution)
         return solution
+
+
+@contextlib.contextmanager
+def _stdout_kept_from_cholmod():
+    """Keep CHOLMOD's C-level warnings off stdout, which may be a command's output.
+
+    CHOLMOD prints "CHOLMOD warning: not positive definite" with printf before
+    cholespy raises: file descriptor 1 goes to a temporary file meanwhile. On
+    success whatever else was written there (another thread's output) is
+    passed on; on failure the error raised says it instead.
+    """
+    sys.stdout.flush()
+    saved = os.dup(1)
+    with tempfile.TemporaryFile() as captured:
+        os.dup2(captured.fileno(), 1)
+        failed = True
+        try:
+            yield
+            failed = False
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+            if not failed:
+                captured.seek(0)
+                text = captured.read()
+                if text:
+                    os.write(1, text)
 
 
 class SuperLUFactorization:

@@ -30,6 +30,13 @@ import scipy.sparse as sp
 from .conjugate_gradients import block_pcg
 from .solvers import factorize
 
+# The relative accuracy a probe solve must reach at bind (check_probe_solve):
+# ε κ below it, κ(Q) below ~1e13. Solutions of singular systems are off by 0.1
+# to 1e15 (measured: a bowtie's free wing, 0.1 with SuperLU and 0.87 with
+# CHOLMOD); the Botsch–Sorkine cases reach 7e-15 (ARAP) to 2e-8 (LSE on the
+# cactus), and larger meshes condition LSE's bi-Laplacian-like system worse.
+PROBE_ACCURACY = 1e-3
+
 
 def interleaved(vertex_indices):
     """Degrees of freedom 3i, 3i+1, 3i+2 of each vertex i, in order."""
@@ -100,6 +107,7 @@ class ReducedSystem(LinearSystem):
     def __init__(self, lower_block, handle_coupling, backend, matrix=None):
         start = time.perf_counter()
         self.factorization = factorize(lower_block, backend)
+        check_probe_solve(lower_block, self.factorization.solve)
         self.factor_seconds = time.perf_counter() - start
         self.handle_coupling = handle_coupling
         self.matrix = matrix
@@ -184,6 +192,35 @@ class IterativeSystem(LinearSystem):
                 "the system instead"
             ) from error
         return solution
+
+
+def check_probe_solve(lower, solve):
+    """Raise ValueError unless `solve` recovers a random x from Q x to PROBE_ACCURACY.
+
+    A factorization of a matrix that is singular to working precision can
+    complete (SuperLU without pivoting, CHOLMOD on a numerically semidefinite
+    matrix) and then return garbage of any size with no error. The relative
+    forward error of a probe whose every eigencomponent is O(1) is about ε κ(Q),
+    so this bounds the condition number at ~PROBE_ACCURACY / ε: one product and
+    one back-substitution at bind, for every backend alike.
+
+    Parameters
+    ----------
+    lower : (u, u) sparse, the lower triangle of Q
+    solve : callable, (u, 1) → (u, 1), Q⁻¹ as factored
+    """
+    size = lower.shape[0]
+    probe = np.random.default_rng(0).standard_normal((size, 1))
+    strict = sp.tril(lower, k=-1, format="csr")
+    product = lower @ probe + strict.T @ probe
+    with np.errstate(all="ignore"):
+        error = np.abs(solve(product) - probe).max()
+    if not error <= PROBE_ACCURACY * np.abs(probe).max():
+        raise ValueError(
+            "the system is singular to working precision (a probe solve is off by "
+            f"{error:.1e} of 1): look for degenerate parts (a vertex where two fans "
+            "meet, triangles of near-zero width) or too weak soft constraints"
+        )
 
 
 def reduced_columns(unknown, handles, rows_operator):

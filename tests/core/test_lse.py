@@ -9,7 +9,7 @@ import pytest
 from laplace_addon.core import LaplacianDeformer, affine
 from laplace_addon.core.methods import lse
 from tests.core.test_affine import random_transforms
-from tests.meshes import diagonal, read_botsch_case, rotation, tube, twisted_targets
+from tests.meshes import diagonal, grid, read_botsch_case, rotation, tube, twisted_targets
 
 CONSTRAINTS = ["hard", "soft"]
 # What the solver's relative residual of 1e-12 gives on meshes this small.
@@ -257,3 +257,30 @@ def test_scale_correction_stops_lse_shrinking_the_cactus_arms(degrees):
     assert errors["linearized"] > 0.95 * errors["naive"]
     assert errors["corrected"] < 0.6 * errors["naive"]
     assert errors["corrected"] < 0.6 * errors["linearized"]
+
+
+def bowtie():
+    """Two 4×4 grids meeting at one vertex (0), the second point-mirrored."""
+    first, faces = grid(4, 4)
+    vertices = np.concatenate([first, (first @ np.diag([-1.0, -1.0, 1.0]))[1:]])
+    second = np.where(faces == 0, 0, faces + 15)[:, ::-1]
+    return vertices, np.concatenate([faces, second])
+
+
+@pytest.mark.parametrize("backend", ["cholmod", "superlu"])
+@pytest.mark.parametrize("lse_solver", ["direct", "iterative"])
+def test_a_wing_held_only_at_a_bowtie_vertex_is_refused_by_every_solver(lse_solver, backend):
+    # The free wing turns and scales about the shared vertex: the system is
+    # singular, and every solver returned a different wrong shape without error.
+    vertices, faces = bowtie()
+    anchors, handles = np.array([3, 12, 15]), np.array([5, 6, 9, 10])
+    with pytest.raises(ValueError, match="holding each movable part"):
+        LaplacianDeformer(
+            vertices, faces, anchors, handles, method="lse", lse_solver=lse_solver, backend=backend
+        )
+    # Held on both wings, the same mesh binds and meets its constraints.
+    held = np.concatenate([anchors, [18, 27, 30]])
+    bound = LaplacianDeformer(vertices, faces, held, handles, method="lse", backend=backend)
+    moved = bound.deform(vertices[handles] + [0.0, 0.0, 0.3])
+    assert bound.stats.max_residual <= 1e-12 and moved[:, 2].min() >= 0.0
+    assert moved[:, 2].max() <= 0.3 + 1e-9

@@ -13,6 +13,7 @@ from laplace_addon.core import (
     resolve_backend,
     solvers,
 )
+from laplace_addon.core.systems import ReducedSystem
 from tests.meshes import icosphere, tube
 
 
@@ -96,3 +97,29 @@ def test_asking_for_cholmod_without_cholespy_is_a_clear_error(cholespy_hidden):
 def test_unknown_backend():
     with pytest.raises(ValueError, match="unknown backend 'mkl'"):
         resolve_backend("mkl")
+
+
+def nearly_singular_system():
+    """A mesh Laplacian held by a 1e-14 diagonal: SPD in exact arithmetic only."""
+    vertices, faces = icosphere(2)
+    laplacian = cotangent_laplacian(vertices, faces)
+    return (laplacian + sp.identity(len(vertices)) * 1e-14).tocsr()
+
+
+@pytest.mark.parametrize("backend", ["cholmod", "superlu"])
+def test_a_system_singular_to_working_precision_is_one_error_from_every_backend(backend, capfd):
+    # SuperLU factored it and solved to garbage; CHOLMOD refused but printed its
+    # warning on stdout, where the CLI writes its output.
+    matrix = nearly_singular_system()
+    coupling = sp.csr_matrix((matrix.shape[0], 1))
+    with pytest.raises(ValueError, match=r"singular to working precision|not positive definite"):
+        ReducedSystem(sp.tril(matrix, format="csr"), coupling, backend)
+    assert capfd.readouterr().out == ""
+
+
+@pytest.mark.parametrize("backend", ["cholmod", "superlu"])
+def test_the_probe_passes_well_conditioned_systems(backend):
+    matrix, vertices = spd_system()
+    coupling = sp.csr_matrix((matrix.shape[0], 1))
+    system = ReducedSystem(sp.tril(matrix, format="csr"), coupling, backend)
+    assert abs(matrix @ system.factorization.solve(vertices) - vertices).max() <= 1e-9
