@@ -30,7 +30,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from . import affine, validation
-from .laplacian import cotangent_edge_weights, uniform_edge_weights
+from .laplacian import cotangent_edge_weights, edge_index, uniform_edge_weights
 from .methods import SOLVERS
 from .options import DeformOptions
 from .problem import Problem
@@ -210,11 +210,14 @@ class LaplacianDeformer:
             triangles=len(self.triangles),
             dropped_triangles=int(repeated.sum()),
         )
-        lower, upper = self.rest.min(axis=0), self.rest.max(axis=0)
-        self.diagonal = float(np.linalg.norm(upper - lower)) or 1.0
+        self._origin, self._unit = _frame(self.rest)
+        normalized = (self.rest - self._origin) / self._unit
+        self._normalized = normalized
+        normalized_diagonal = float(np.linalg.norm(np.ptp(normalized, axis=0))) or 1.0
+        self.diagonal = normalized_diagonal * self._unit
 
         if options.weights == "cotangent":
-            edges, edge_weights, mollified = cotangent_edge_weights(self.rest, self.triangles)
+            edges, edge_weights, mollified = cotangent_edge_weights(normalized, self.triangles)
         else:
             edges, edge_weights, mollified = uniform_edge_weights(self.triangles)
         self.stats.mollified_triangles = mollified
@@ -268,9 +271,9 @@ class LaplacianDeformer:
             unknown &= ~(anchor | handle)
         unknown_indices = np.flatnonzero(unknown)
         if self.options.method == "lse" and len(unknown_indices):
-            self._check_lse_pinning(unknown_indices, labels, component_count, pinned)
+            self._check_lse_pinning(unknown_indices, pinned)
         problem = Problem(
-            rest=self.rest,
+            rest=self._normalized,
             triangles=self.triangles,
             anchors=self.anchors,
             handles=self.handles,
@@ -280,7 +283,7 @@ class LaplacianDeformer:
             soft_anchors=self.anchors[unknown[self.anchors]],
             edges=edges,
             edge_weights=self.edge_weights,
-            diagonal=self.diagonal,
+            diagonal=float(np.linalg.norm(np.ptp(self._normalized, axis=0))) or 1.0,
             affine_groups=self.affine_groups,
             affine_group_count=self.affine_group_count,
             keep_affine_responses=False,
@@ -294,24 +297,43 @@ class LaplacianDeformer:
             problem = dataclasses.replace(problem, keep_affine_responses=fits)
         return problem
 
-    def _check_lse_pinning(self, unknown, labels, component_count, pinned):
-        """LSE leaves a similarity free unless 3 non-collinear constraints hold each part."""
-        parts = np.unique(labels[unknown])
-        members = np.flatnonzero(pinned & np.isin(labels, parts))
-        points = (self.rest[members] - self.rest.mean(axis=0)) / self.diagonal
-        group = labels[members]
-        sums = scatter_sum(group, points, component_count)[parts]
-        outer = scatter_sum(group, points[:, :, None] * points[:, None, :], component_count)[parts]
-        counts = np.bincount(group, minlength=component_count)[parts][:, None, None]
-        mean = sums[:, :, None] / counts
-        covariance = outer / counts - mean * np.swapaxes(mean, 1, 2)
-        spread = np.linalg.eigvalsh(covariance)[:, 1]
-        collinear = int((spread <= 1e-14).sum())
+    def _check_lse_pinning(self, unknown, pinned):
+        """LSE leaves a similarity free unless 3 non-collinear points hold each part.
+
+        A part is a set of triangles connected through shared edges: two parts
+        that meet at one vertex (a bowtie) each turn and scale freely about it,
+        and the system is singular however the other part is held. The points
+        holding a part are its pinned vertices and the vertices it shares with
+        other parts. This null space is LSE's energy's own (a similarity of the
+        part leaves it unchanged), not the weights': mollifying degenerate
+        triangles, which keeps cotangent weights finite, cannot remove it.
+        """
+        triangles = self.triangles
+        parts, count = _edge_connected_parts(triangles, len(self.rest))
+        pairs = np.unique(
+            np.stack([np.repeat(parts, 3), triangles.ravel()], axis=1), axis=0
+        )  # (part, vertex), each once
+        shared = np.bincount(pairs[:, 1], minlength=len(self.rest)) > 1
+        moving = np.zeros(count, dtype=bool)
+        is_unknown = np.zeros(len(self.rest), dtype=bool)
+        is_unknown[unknown] = True
+        moving[pairs[is_unknown[pairs[:, 1]], 0]] = True
+        checked = np.flatnonzero(moving)
+        holding = pairs[(pinned | shared)[pairs[:, 1]] & moving[pairs[:, 0]]]
+        held = _spreads(holding[:, 0], self._normalized[holding[:, 1]], count)[checked]
+        own = _spreads(pairs[:, 0], self._normalized[pairs[:, 1]], count)[checked]
+        # Free: a part held at one point that has any extent (it turns about the
+        # point), or held on one line that it leaves (it turns about the line). A
+        # needle on its holding line turns nothing by more than its width.
+        at_a_point = (held[:, 2] <= 1e-14) & (own[:, 2] > 1e-14)
+        on_a_line = (held[:, 1] <= 1e-14) & (own[:, 1] > 1e-14)
+        collinear = int((at_a_point | on_a_line).sum())
         if collinear:
             raise ValueError(
                 "method 'lse' needs at least three non-collinear anchor or handle vertices "
-                f"in each movable part; {collinear} part(s) have fewer "
-                "(add anchors, or use 'arap' or 'naive')"
+                f"holding each movable part (triangles joined by edges); {collinear} part(s) "
+                "have fewer (add anchors, join parts that meet at one vertex, or use 'arap' "
+                "or 'naive')"
             )
 
     def _affine_groups(self, affine_groups):
@@ -353,7 +375,13 @@ class LaplacianDeformer:
             raise ValueError("deform_affine needs the affine_groups given at bind")
         transforms = validation.as_transforms(transforms, self.affine_group_count)
         targets = affine.transformed(self.rest[self.handles], self.affine_groups, transforms)
-        return self._deform(targets, warm_start, transforms)
+        # The same maps in the solvers' frame y = (x − o) / s: A y + (A o + t − o) / s.
+        linear, shift = transforms[:, :3, :3], transforms[:, :3, 3]
+        local = np.concatenate(
+            [linear, ((linear @ self._origin + shift - self._origin) / self._unit)[:, :, None]],
+            axis=2,
+        )
+        return self._deform(targets, warm_start, local)
 
     def deform(self, handle_targets, warm_start=True):
         """Deformed positions for the handle targets.
@@ -389,21 +417,84 @@ class LaplacianDeformer:
                 solver.reset()
             self.stats.energy = 0.0
         elif solver is not None:
-            if transforms is not None and hasattr(solver, "deform_affine"):
-                displacement = solver.deform_affine(targets, transforms, warm_start)
-            else:
-                displacement = solver.deform(targets, warm_start)
-            positions[self.unknown] = self.rest[self.unknown] + displacement
+            local_targets = (targets - self._origin) / self._unit
+            # An overflow is a motion too far for float64, not a result: it stops the
+            # solve with one clear error instead of warnings and a non-finite mesh.
+            try:
+                with np.errstate(over="raise", invalid="raise"):
+                    if transforms is not None and hasattr(solver, "deform_affine"):
+                        displacement = solver.deform_affine(local_targets, transforms, warm_start)
+                    else:
+                        displacement = solver.deform(local_targets, warm_start)
+                    positions[self.unknown] = self.rest[self.unknown] + self._unit * displacement
+            except FloatingPointError as error:
+                solver.reset()
+                reach = np.abs(local_targets).max()
+                raise ValueError(
+                    f"the handle targets lie up to {reach:.1e} times the mesh's size from it: "
+                    f"too far to solve in floating point ({error})"
+                ) from error
+            # Energies are quadratic in lengths: back from the solvers' frame.
+            self.stats.energy *= self._unit * self._unit
+            self.stats.energy_history = [
+                energy * self._unit * self._unit for energy in self.stats.energy_history
+            ]
         self.stats.deform_calls += 1
         self.stats.solve_seconds = time.perf_counter() - start
         self.stats.max_residual = self.residual(positions, targets)
         return positions
 
     def residual(self, positions, handle_targets):
-        """Largest distance of an anchor from rest or a handle from its target."""
-        errors = [np.linalg.norm(positions[self.handles] - handle_targets, axis=1)]
-        errors.append(np.linalg.norm(positions[self.anchors] - self.rest[self.anchors], axis=1))
+        """Largest distance of an anchor from rest or a handle from its target.
+
+        By ``hypot``, whose squares neither overflow nor underflow.
+        """
+        gaps = [positions[self.handles] - handle_targets]
+        gaps.append(positions[self.anchors] - self.rest[self.anchors])
+        errors = [np.hypot(np.hypot(gap[:, 0], gap[:, 1]), gap[:, 2]) for gap in gaps]
         return float(max((e.max() for e in errors if len(e)), default=0.0))
+
+
+def _edge_connected_parts(triangles, vertex_count):
+    """Each triangle's part, the triangles connected through shared edges: (m,) int64, count."""
+    edges, inverse = edge_index(triangles)
+    count = len(triangles)
+    corner_triangle = np.tile(np.arange(count), 3)
+    size = count + len(edges)
+    graph = sp.csr_matrix(
+        (np.ones(len(inverse)), (corner_triangle, count + inverse)), shape=(size, size)
+    )
+    _, labels = connected_components(graph, directed=False)
+    _, parts = np.unique(labels[:count], return_inverse=True)
+    return parts.ravel(), int(parts.max()) + 1 if count else 0
+
+
+def _spreads(groups, points, count):
+    """The eigenvalues (ascending, (count, 3)) of each group's point covariance; 0 if empty."""
+    counts = np.bincount(groups, minlength=count)[:, None, None]
+    safe = np.maximum(counts, 1)
+    mean = scatter_sum(groups, points, count)[:, :, None] / safe
+    outer = scatter_sum(groups, points[:, :, None] * points[:, None, :], count) / safe
+    return np.linalg.eigvalsh(outer - mean * np.swapaxes(mean, 1, 2))
+
+
+def _frame(rest):
+    """The origin o (3,) and unit s > 0 of the frame y = (x − o) / s every solver works in.
+
+    o is the centre of the bounding box and s its largest side, so the solvers
+    see a mesh of size 1 about 0 wherever and at whatever scale it sits: every
+    method is then translation and scale equivariant, an energy that is a
+    difference of O(size²) terms does not cancel against O(offset²) ones (ARAP
+    at UTM coordinates), and no area or squared length under- or overflows
+    (Heron's formula at 1e-90 or 1e160). Both come from min and max, which
+    neither round nor overflow.
+    """
+    lower, upper = rest.min(axis=0), rest.max(axis=0)
+    origin = 0.5 * lower + 0.5 * upper
+    unit = float(np.max(upper - lower))
+    if not unit > 0 or not np.isfinite(unit):
+        unit = float(np.max(np.abs(rest))) or 1.0
+    return origin, unit
 
 
 def _keywords(positional, keywords, **named):
