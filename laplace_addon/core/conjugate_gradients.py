@@ -42,9 +42,19 @@ import numpy as np
 # Directions of the search block whose squared Q-norm is below this fraction of
 # the largest are rounding: a product with Q has relative error ~ k·ε.
 _DROP = 1e-14
+# Iterations without halving the worst residual that count as stagnation.
+_STAGNATION_WINDOW = 50
 
 
-def block_pcg(apply, precondition, rhs, initial=None, tolerance=1e-12, max_iterations=1000):
+def block_pcg(
+    apply,
+    precondition,
+    rhs,
+    initial=None,
+    tolerance=1e-12,
+    max_iterations=1000,
+    attainable=None,
+):
     """Solve Q X = B by block preconditioned CG; see the module docstring.
 
     Parameters
@@ -57,6 +67,13 @@ def block_pcg(apply, precondition, rhs, initial=None, tolerance=1e-12, max_itera
     tolerance : float > 0, the relative residual ‖B_j − Q X_j‖ / ‖B_j‖ every
         column must reach
     max_iterations : int ≥ 1
+    attainable : optional float ≥ tolerance. A tolerance near the rounding
+        floor may be out of reach: once the worst column is below `attainable`
+        and has stagnated (not halved in _STAGNATION_WINDOW iterations), the
+        solve stops there as converged to the accuracy rounding allows. With
+        it, a solve whose rate over that window projects past
+        `max_iterations`, once a quarter of them are spent, fails then
+        instead of at the cap, so that a caller can fall back early.
 
     Returns
     -------
@@ -83,6 +100,7 @@ def block_pcg(apply, precondition, rhs, initial=None, tolerance=1e-12, max_itera
     if _converged(residual, tolerance):
         return solution * scale, iterations
     search = precondition(residual)
+    worst_history = []
     while iterations < max_iterations:
         product = apply(search)
         eigenvalues, eigenvectors = np.linalg.eigh(search.T @ product)
@@ -101,6 +119,19 @@ def block_pcg(apply, precondition, rhs, initial=None, tolerance=1e-12, max_itera
         residual -= product @ step
         if _converged(residual, tolerance):
             return solution * scale, iterations
+        if attainable is not None:
+            worst_history.append(float(np.linalg.norm(residual, axis=0).max()))
+            if _stagnated(worst_history, attainable):
+                return solution * scale, iterations
+            # CG speeds up as it goes, so a projection made early is pessimistic:
+            # only one made past a quarter of the budget ends the solve.
+            needed = _projected_iterations(worst_history, tolerance)
+            if 4 * iterations >= max_iterations and iterations + needed > max_iterations:
+                raise ValueError(
+                    f"conjugate gradients converge too slowly: relative residual "
+                    f"{worst_history[-1]:.2e} after {iterations} iterations, at this rate "
+                    f"{iterations + needed:.0f} to reach {tolerance:.0e}"
+                )
         preconditioned = precondition(residual)
         search = preconditioned - search @ (product.T @ preconditioned)
     worst = float(np.linalg.norm(residual, axis=0).max())
@@ -113,3 +144,24 @@ def block_pcg(apply, precondition, rhs, initial=None, tolerance=1e-12, max_itera
 def _converged(residual, tolerance):
     """Every column's residual (of a unit right-hand side) within the tolerance."""
     return bool((np.linalg.norm(residual, axis=0) <= tolerance).all())
+
+
+def _stagnated(worst_history, attainable):
+    """Below `attainable` and no better than half the best of a window ago."""
+    if len(worst_history) <= _STAGNATION_WINDOW or worst_history[-1] > attainable:
+        return False
+    earlier = min(worst_history[:-_STAGNATION_WINDOW])
+    return min(worst_history[-_STAGNATION_WINDOW:]) > 0.5 * earlier
+
+
+def _projected_iterations(worst_history, tolerance):
+    """Iterations still needed to reach `tolerance` at the rate of the last window."""
+    if len(worst_history) <= 2 * _STAGNATION_WINDOW:
+        return 0.0
+    now, then = worst_history[-1], worst_history[-1 - _STAGNATION_WINDOW]
+    if now <= tolerance:
+        return 0.0
+    if not 0.0 < now < then:
+        return np.inf
+    rate = np.log(now / then) / _STAGNATION_WINDOW
+    return float(np.log(tolerance / now) / rate)

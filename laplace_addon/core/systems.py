@@ -144,10 +144,19 @@ class IterativeSystem(LinearSystem):
     preconditioner : the naive system's factorization, solving (u/3, j) blocks
     tolerance : float > 0, the relative residual every right-hand side must reach
     max_iterations : int ≥ 1, block iterations before the solve is a failure
+    attainable : optional float, where a stagnated solve counts as converged
+        (conjugate_gradients.py)
     """
 
     def __init__(
-        self, unknown_columns, penalty, handle_coupling, preconditioner, tolerance, max_iterations
+        self,
+        unknown_columns,
+        penalty,
+        handle_coupling,
+        preconditioner,
+        tolerance,
+        max_iterations,
+        attainable=None,
     ):
         self.unknown_columns = unknown_columns.tocsr()
         self.penalty = None if penalty is None else penalty[:, None]
@@ -155,6 +164,7 @@ class IterativeSystem(LinearSystem):
         self.preconditioner = preconditioner
         self.tolerance = tolerance
         self.max_iterations = max_iterations
+        self.attainable = attainable
 
     def apply(self, displacement):
         """Q_uu d for a (u, j) block.
@@ -185,6 +195,7 @@ class IterativeSystem(LinearSystem):
                 initial,
                 tolerance=self.tolerance,
                 max_iterations=self.max_iterations,
+                attainable=self.attainable,
             )
         except ValueError as error:
             raise ValueError(

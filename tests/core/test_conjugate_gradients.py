@@ -1,10 +1,12 @@
 """Block preconditioned conjugate gradients against a direct solve, and its failures."""
 
+import re
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from laplace_addon.core import cotangent_laplacian
+from laplace_addon.core import conjugate_gradients, cotangent_laplacian
 from laplace_addon.core.conjugate_gradients import block_pcg
 from tests.meshes import grid
 
@@ -73,3 +75,23 @@ def test_an_indefinite_system_raises():
     rhs = np.ones((matrix.shape[0], 1))
     with pytest.raises(ValueError, match="not positive definite"):
         block_pcg(lambda block: -(matrix @ block), jacobi(matrix), rhs)
+
+
+def test_a_solve_too_slow_for_its_budget_fails_early_when_told_what_is_attainable():
+    matrix = poisson_system(40, 40)
+    rhs = np.random.default_rng(3).standard_normal((matrix.shape[0], 1))
+    unpreconditioned = {"tolerance": 1e-12, "max_iterations": 240}
+    with pytest.raises(ValueError, match="did not converge in 240 iterations"):
+        block_pcg(matrix.__matmul__, lambda block: block, rhs, **unpreconditioned)
+    with pytest.raises(ValueError, match="too slowly") as failure:
+        block_pcg(matrix.__matmul__, lambda block: block, rhs, attainable=1e-9, **unpreconditioned)
+    spent = int(re.search(r"after (\d+) iterations", str(failure.value)).group(1))
+    assert spent < 240 // 2
+
+
+def test_stagnation_counts_only_below_the_attainable_accuracy():
+    falling = list(np.geomspace(1.0, 1e-10, 200))
+    assert not conjugate_gradients._stagnated(falling, 1e-9)
+    flat = falling + [1e-10] * 60
+    assert conjugate_gradients._stagnated(flat, 1e-9)
+    assert not conjugate_gradients._stagnated(flat, 1e-11)  # not yet attainable: keep going

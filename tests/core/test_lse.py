@@ -173,16 +173,21 @@ def test_unknown_lse_solver_values_raise(grouped_tube, value):
         bind(grouped_tube, value)
 
 
-def test_no_convergence_within_the_cap_raises(grouped_tube, monkeypatch):
+def test_no_convergence_within_the_cap_falls_back_to_the_direct_solver(grouped_tube, monkeypatch):
+    # The Botsch–Sorkine plane failed after 70 s instead of giving its answer.
     case = grouped_tube
+    expected = bind(case, "direct").deform(targets_of(case), warm_start=False)
     monkeypatch.setattr(lse, "LSE_MAX_ITERATIONS", 3)
-    with pytest.raises(ValueError, match="did not converge in 3 iterations"):
-        bind(case, "iterative")  # the affine responses are solved at bind
-    solver = LaplacianDeformer(
+    at_bind = bind(case, "iterative")  # the affine responses are solved at bind
+    assert at_bind.stats.lse_solver == "direct" and at_bind.stats.factorizations == 2
+    at_deform = LaplacianDeformer(
         case.vertices, case.faces, case.anchors, case.handles, method="lse", lse_solver="iterative"
     )
-    with pytest.raises(ValueError, match="did not converge"):
-        solver.deform(targets_of(case))
+    assert at_deform.stats.lse_solver == "iterative"
+    for bound in (at_bind, at_deform):
+        moved = bound.deform(targets_of(case), warm_start=False)
+        assert bound.stats.lse_solver == "direct"
+        assert np.abs(moved - expected).max() <= AGREEMENT * diagonal(case.vertices)
 
 
 def test_the_naive_responses_lay_out_as_lse_responses_one_axis_at_a_time():

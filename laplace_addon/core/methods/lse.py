@@ -47,6 +47,12 @@ LSE_TOLERANCE = 1e-12
 # Measured solves took 30–80 iterations on the tubes, 135 (bind) and ~500 (one
 # right-hand side) on the scan; four times that is a failure to converge.
 LSE_MAX_ITERATIONS = 2000
+# LSE_TOLERANCE sits at the rounding floor, which some meshes do not reach: the
+# Botsch–Sorkine plane's solve stagnated at 1.59e-12 and failed after 2000
+# iterations and 70 s. A solve that has stagnated below this has converged as
+# far as rounding allows; one that stalls above it, or runs out of
+# iterations, falls back to the direct solver.
+LSE_ATTAINABLE = 1e-9
 
 
 def response_bytes(problem):
@@ -133,6 +139,7 @@ class LseSolver:
         rows_operator = laplacian_rows_3 - self.similarity_rows
         if self.iterative:
             self.system = self._iterative_system(rows_operator)
+            self._rows_for_fallback = rows_operator
         else:
             self.system = build_system(problem, stats, 3, rows_operator=rows_operator)
         self.turn_responses = None
@@ -159,7 +166,28 @@ class LseSolver:
             preconditioner.factorization,
             LSE_TOLERANCE,
             LSE_MAX_ITERATIONS,
+            LSE_ATTAINABLE,
         )
+
+    def _fall_back_to_direct(self):
+        """Factor LSE's system after the iterative solver failed; later solves back-substitute."""
+        self.system = build_system(
+            self.problem, self.stats, 3, rows_operator=self._rows_for_fallback
+        )
+        self.iterative = False
+        self._rows_for_fallback = None
+        self.previous = None
+        self.stats.lse_solver = "direct"
+
+    def _solved(self, solve):
+        """`solve()` with the current system, again with the direct one if iterating failed."""
+        try:
+            return solve()
+        except ValueError:
+            if not self.iterative:
+                raise
+            self._fall_back_to_direct()
+            return solve()
 
     def _precompute_responses(self):
         problem, stats = self.problem, self.stats
@@ -168,7 +196,7 @@ class LseSolver:
         guess = None
         if self.naive is not None and self.iterative:
             guess = per_axis_responses(self.naive.system.responses, count)
-        self.system.precompute_responses(basis, guess)
+        self._solved(lambda: self.system.precompute_responses(basis, guess))
         if self.iterative:
             stats.bind_cg_iterations = self.system.iterations
         if self.naive is not None:
@@ -231,7 +259,9 @@ class LseSolver:
         (a third on a small drag) and changes the result only within it.
         """
         initial = self.previous if warm_start else None
-        displacement = self.system.solve(moved.reshape(-1, 1), motion=motion, initial=initial)
+        displacement = self._solved(
+            lambda: self.system.solve(moved.reshape(-1, 1), motion=motion, initial=initial)
+        )
         if self.iterative:
             self.stats.cg_iterations = self.system.iterations
             if self.system.iterations:
