@@ -145,7 +145,8 @@ class LaplacianDeformer:
         but the factor of this bi-Laplacian-like system takes minutes and
         gigabytes on 100k-vertex meshes), "iterative" (block conjugate
         gradients preconditioned by the naive factor, to a relative residual
-        of 1e-12: a bind in half the memory or less, faster up to ~100k
+        of 1e-12 or, stagnated, 1e-9; a solve that cannot get there falls
+        back to "direct": a bind in half the memory or less, faster up to ~100k
         vertices; the affine responses are solved together at bind, so
         ``deform_affine`` costs the same, but each ``deform(targets)`` is an
         iterative solve, warm-started from the previous one, 10–100× a
@@ -155,7 +156,8 @@ class LaplacianDeformer:
     Raises
     ------
     ValueError on malformed input, no constraints, an anchor that is also a
-    handle, or (``lse``) a movable part held by collinear constraints only.
+    handle, a system singular to working precision, or (``lse``) a movable
+    part (triangles joined by edges) held by collinear points only.
     """
 
     def __init__(
@@ -364,7 +366,8 @@ class LaplacianDeformer:
         Parameters
         ----------
         transforms : (k, 4, 4) or (k, 3, 4) float64, one affine map per group of
-            ``affine_groups`` (acting on column vectors; a bottom row is ignored)
+            ``affine_groups`` (acting on column vectors; a bottom row must be
+            0 0 0 1: a projective map is refused)
         warm_start : as for ``deform``
 
         Returns
