@@ -98,10 +98,10 @@ def test_a_closed_stdout_after_the_writes_is_no_error(tube_case):
 def test_non_finite_results_are_refused_in_one_line_without_warnings(tube_case):
     case = tube_case
     huge = case["dir"] / "huge.obj"
-    huge.write_bytes(obj_bytes(case["vertices"] * 1e160, case["faces"]))
+    huge.write_bytes(obj_bytes(case["vertices"] * 1e300, case["faces"]))
     result = run_cli(
         huge, "-o", case["dir"] / "out.obj", "--method", "naive", "--anchors", case["anchors"],
-        "--handle", case["handle"], "--translate", "0", "0", "1e160",
+        "--handle", case["handle"], "--translate", "0", "0", "1.7e308", "--scale", "1e10",
     )  # fmt: skip
     single_error(result, 1, "non-finite")
     assert not (case["dir"] / "out.obj").exists()
