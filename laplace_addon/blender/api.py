@@ -15,6 +15,7 @@ before anything is written: the mesh stays as it was.
 """
 
 import time
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -135,6 +136,11 @@ def deform_object(
     DeformError (a ValueError) on bad input; nothing is written then.
     """
     check_writable(obj)
+    if handles is not None and not isinstance(handles, Mapping):
+        raise DeformError(
+            "handles must be a dict {vertex group name: 4×4 matrix}, "
+            f"got {type(handles).__name__} {handles!r:.40}"
+        )
     handles = dict(handles or {})
     names = list(handles)
     matrices = (

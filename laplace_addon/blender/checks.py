@@ -5,6 +5,7 @@ Each raises ``DeformError`` with a message for the user; nothing has been writte
 
 import numpy as np
 
+from ..core import validation
 from . import mesh_io
 from .errors import DeformError
 from .roles import ROLE_ANCHOR, vertex_roles
@@ -101,4 +102,8 @@ def as_matrix(value, what):
         raise DeformError(f"{what} must be a 4×4 matrix, got shape {matrix.shape}")
     if not np.all(np.isfinite(matrix)):
         raise DeformError(f"{what} contains NaN or infinite values")
+    try:
+        validation.as_transforms(matrix[None], 1)
+    except ValueError as error:
+        raise DeformError(f"{what}: {error}".replace("transform 0 ", "the matrix ")) from None
     return matrix

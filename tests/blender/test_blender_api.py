@@ -106,3 +106,22 @@ def test_lse_solver_choice_gives_the_same_mesh(strip):
     np.testing.assert_allclose(results["iterative"], results["direct"], atol=1e-5)
     # The preferences' choice when none is given: the defaults here (no add-on enabled).
     assert laplace_addon.deform_object(strip, "fixed", turn, method="lse")["lse_solver"] == "direct"
+
+
+@pytest.mark.parametrize(
+    ("arguments", "message"),
+    [
+        ({"handles": "tip"}, "handles must be a dict"),
+        (
+            {"handles": {"tip": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 1, 1]]}},
+            "projective",
+        ),
+        ({"handles": {"tip": Matrix.Identity(4)}, "iterations": None}, "whole number"),
+        ({"handles": {"tip": Matrix.Identity(4)}, "soft_weight": 1e160}, "soft_weight"),
+    ],
+)
+def test_bad_arguments_are_one_deform_error_and_leave_the_mesh(strip, arguments, message):
+    rest = mesh_io.read_positions(strip.data)
+    with pytest.raises(laplace_addon.DeformError, match=message):
+        laplace_addon.deform_object(strip, anchors="fixed", **arguments)
+    np.testing.assert_array_equal(mesh_io.read_positions(strip.data), rest)
