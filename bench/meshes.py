@@ -27,6 +27,7 @@ import pathlib
 
 import numpy as np
 
+from laplace_addon.core.validation import repeats_an_index
 from laplace_addon.io import transforms
 
 TUBE_RADIUS = 1.0
@@ -215,12 +216,7 @@ def _strip_triangles(strip):
     # Every other triangle of a strip is wound backwards.
     odd = ((position[:-2] - start[:-2]) % 2).astype(bool)
     triangles = np.stack([a, np.where(odd, c, b), np.where(odd, b, c)], axis=1)[valid]
-    repeated = (
-        (triangles[:, 0] == triangles[:, 1])
-        | (triangles[:, 1] == triangles[:, 2])
-        | (triangles[:, 2] == triangles[:, 0])
-    )
-    return triangles[~repeated]
+    return triangles[~repeats_an_index(triangles)]
 
 
 def read_ply(path):

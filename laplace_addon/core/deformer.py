@@ -186,11 +186,7 @@ class LaplacianDeformer:
         self.rest = validation.as_vertices(vertices)
         count = len(self.rest)
         all_triangles = validation.as_triangles(triangles, count)
-        repeated = (
-            (all_triangles[:, 0] == all_triangles[:, 1])
-            | (all_triangles[:, 1] == all_triangles[:, 2])
-            | (all_triangles[:, 2] == all_triangles[:, 0])
-        )
+        repeated = validation.repeats_an_index(all_triangles)
         self.triangles = all_triangles[~repeated]
         self.anchors = validation.as_indices(anchors, count, "anchors")
         self.handles = validation.as_indices(handles, count, "handles", unique=True)

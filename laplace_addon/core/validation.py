@@ -44,6 +44,15 @@ def as_triangles(triangles, vertex_count):
     return np.ascontiguousarray(array.astype(np.int64, copy=False))
 
 
+def repeats_an_index(triangles):
+    """(m,) bool: which triangles of an (m, 3) array name one vertex twice (no area, no edge)."""
+    return (
+        (triangles[:, 0] == triangles[:, 1])
+        | (triangles[:, 1] == triangles[:, 2])
+        | (triangles[:, 2] == triangles[:, 0])
+    )
+
+
 def as_indices(indices, vertex_count, name, unique=False):
     """Return a 1-D int64 array of vertex indices in [0, vertex_count).
 

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from laplace_addon.core import LaplacianDeformer
+from laplace_addon.core.validation import repeats_an_index
 from tests.meshes import grid, tube
 
 
@@ -119,3 +120,8 @@ def test_a_motion_too_far_for_float64_is_one_error_without_warnings(mesh, method
     np.testing.assert_allclose(deformer.deform(vertices[handles]), vertices, atol=1e-10)
     for shift in (1e8, 1e100):
         assert np.isfinite(deformer.deform(vertices[handles] + shift)).all()
+
+
+def test_triangles_repeating_an_index_are_found_in_any_corner():
+    triangles = np.array([[0, 1, 2], [3, 3, 4], [5, 6, 5], [7, 8, 8], [9, 9, 9]])
+    np.testing.assert_array_equal(repeats_an_index(triangles), [False, True, True, True, True])
