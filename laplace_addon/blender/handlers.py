@@ -18,6 +18,9 @@
   when a property holds a Python callback.) Interactive Blender delivers
   message-bus notifications; a script that turns Live on in the background
   calls ``on_live_switched`` or lets the next update solve.
+- A mode switch (Edit Mode and back) is subscribed to the same way, through
+  ``Object.mode``: the status an Edit Mode left ("… is in Edit Mode …") is
+  cleared, or set, as soon as the mode changes, not at the next handle move.
 
 All are ``@persistent`` so that loading a file keeps them; the subscription,
 which loading a file clears, is made again by ``load_post``.
@@ -86,7 +89,11 @@ def on_frame_change(scene, depsgraph):
 
 
 def on_live_switched():
-    """Catch up every live object with handle Empties that moved while Live was off."""
+    """Catch up every live object (handle Empties moved while Live was off, a mode switched).
+
+    Solves what moved and refreshes each object's status: an object back in
+    Object Mode loses the Edit Mode one.
+    """
     if paused():
         return
     with handlers_paused():
@@ -97,12 +104,10 @@ def on_live_switched():
 
 def _subscribe_to_live():
     bpy.msgbus.clear_by_owner(_SUBSCRIPTION_OWNER)
-    bpy.msgbus.subscribe_rna(
-        key=(LaplaceDeformSettings, "live"),
-        owner=_SUBSCRIPTION_OWNER,
-        args=(),
-        notify=on_live_switched,
-    )
+    for key in ((LaplaceDeformSettings, "live"), (bpy.types.Object, "mode")):
+        bpy.msgbus.subscribe_rna(
+            key=key, owner=_SUBSCRIPTION_OWNER, args=(), notify=on_live_switched
+        )
 
 
 @persistent

@@ -13,6 +13,7 @@ The scripting API (``api``) exposes them; the operators call that and turn
 scheduler and put a failure in ``settings.status``. None needs an operator context.
 """
 
+import bpy
 import mathutils
 import numpy as np
 
@@ -71,6 +72,26 @@ def current_topology(obj):
             stored.check_unedited(obj)
         session.trust_topology(mesh.name, counts, signature)
     return signature
+
+
+def set_status(obj, message):
+    """Show `message` ("" for none) as `obj`'s panel status, and redraw the sidebars.
+
+    Written only on change (a property write triggers another depsgraph update).
+    A write from a handler or the message bus sends no notifier, so the 3D
+    Views are tagged for redraw: otherwise a cleared status stays on screen
+    until something else redraws the sidebar.
+    """
+    settings = obj.laplace_deform
+    if settings.status == message:
+        return
+    with handlers_paused():
+        settings.status = message
+    window_manager = bpy.context.window_manager
+    for window in window_manager.windows if window_manager is not None else ():
+        for area in window.screen.areas:
+            if area.type == "VIEW_3D":
+                area.tag_redraw()
 
 
 def _record_stats(settings, binding, bind_seconds=None):
@@ -161,8 +182,7 @@ def bind(obj, progress=None):
         try:
             solve_live(obj)
         except DeformError as error:  # bound all the same: the status says why it shows rest
-            with handlers_paused():
-                settings.status = str(error)
+            set_status(obj, str(error))
     report(1.0)
     return binding
 
@@ -262,9 +282,7 @@ def solve_live(obj, depsgraph=None, force=False, warm_start=None):
     settings = obj.laplace_deform
     deltas, local_matrices, due = _live_state(obj, depsgraph)
     if not due and not force:
-        if settings.status:  # the object is solvable again and its shape current
-            with handlers_paused():
-                settings.status = ""
+        set_status(obj, "")  # the object is solvable again and its shape current
         return False
     binding = current_binding(obj)
     if warm_start is None:
@@ -283,8 +301,7 @@ def solve_live(obj, depsgraph=None, force=False, warm_start=None):
         for handle, current in zip(settings.handles, local_matrices, strict=True):
             stored.set_solved(handle, current)
         _record_stats(settings, binding)
-        if settings.status:
-            settings.status = ""
+    set_status(obj, "")
     return True
 
 
@@ -303,7 +320,7 @@ def reset(obj):
                 bind_world = world @ stored.pose(handle.bind_matrix)
                 handle.empty.matrix_world = mathutils.Matrix(bind_world.tolist())
                 handle.solved_matrix = handle.bind_matrix
-        settings.status = ""
+    set_status(obj, "")
 
 
 def unbind(obj):
@@ -347,4 +364,9 @@ def _forget(obj):
     settings = obj.laplace_deform
     settings.is_bound = False
     settings.overlap_count = 0
-    settings.status = ""
+    # The figures described the binding: "Not bound" shows none.
+    settings.bind_seconds = 0.0
+    settings.solve_seconds = 0.0
+    settings.last_iterations = 0
+    settings.max_residual = 0.0
+    set_status(obj, "")

@@ -82,14 +82,20 @@ class LAPLACE_PT_deform(bpy.types.Panel):
                 text=f"{settings.overlap_count} anchor vertices are handles (handle wins)",
                 icon="INFO",
             )
-        stats.label(text=f"Bind: {settings.bind_seconds * 1000:.1f} ms")
-        stats.label(text=f"Solve: {settings.solve_seconds * 1000:.1f} ms")
-        stats.label(text=f"Iterations: {settings.last_iterations}")
-        stats.label(text=f"Largest residual: {settings.max_residual:.2e}")
+        # Unbind clears the figures; a Deform without binding shows its own.
+        if settings.is_bound or settings.solve_seconds:
+            _draw_figures(stats, settings)
         if lifecycle.options_changed(obj):
             box.label(text="Solver settings changed: they apply at the next update", icon="INFO")
         if settings.status:
             box.label(text=settings.status, icon="ERROR")
+
+
+def _draw_figures(stats, settings):
+    stats.label(text=f"Bind: {settings.bind_seconds * 1000:.1f} ms")
+    stats.label(text=f"Solve: {settings.solve_seconds * 1000:.1f} ms")
+    stats.label(text=f"Iterations: {settings.last_iterations}")
+    stats.label(text=f"Largest residual: {settings.max_residual:.2e}")
 
 
 CLASSES = (LAPLACE_UL_handles, LAPLACE_PT_deform)

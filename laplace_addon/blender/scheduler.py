@@ -70,9 +70,7 @@ def report_failure(obj, error):
     """Show why `obj` did not solve in its panel status, and print it."""
     message = str(error)
     if obj.laplace_deform.status != message:
-        # Written only on change: a property write triggers another update.
-        with handlers_paused():
-            obj.laplace_deform.status = message
+        lifecycle.set_status(obj, message)
         print(f"Laplace: {message}")
 
 
@@ -87,6 +85,8 @@ def update(obj, depsgraph, warm_start=None, may_defer=False):
         if may_defer and interactive() and is_slow(obj):
             if lifecycle.needs_solve(obj, depsgraph):
                 defer(obj)
+            else:  # solvable, and its shape is current: an old failure no longer holds
+                lifecycle.set_status(obj, "")
         else:
             _solve_timed(obj, depsgraph, warm_start)
     except DeformError as error:
