@@ -1,8 +1,31 @@
-"""The 3D View sidebar panel (tab "Laplace") and its list of handles."""
+"""The 3D View sidebar panel (tab "Laplace") and its list of handles.
+
+The panel shows for an active mesh, and for an active Empty (any object) that
+drives a handle of a bound mesh: selecting the Empty to drag it must not take
+away the solve time, iterations and status the drag is watched by.
+"""
 
 import bpy
 
 from . import lifecycle
+
+
+def bound_handle_of(context):
+    """(mesh object, handle) whose handle the active object drives, or (None, None).
+
+    Looks through the scene's bound mesh objects: a scene holds few, each with
+    a few handles, so this costs nothing per redraw.
+    """
+    active = context.active_object
+    if active is None or active.type == "MESH":
+        return None, None
+    for obj in context.scene.objects:
+        if obj.type != "MESH" or not obj.laplace_deform.is_bound:
+            continue
+        for handle in obj.laplace_deform.handles:
+            if handle.empty == active:
+                return obj, handle
+    return None, None
 
 
 class LAPLACE_UL_handles(bpy.types.UIList):
@@ -25,14 +48,19 @@ class LAPLACE_PT_deform(bpy.types.Panel):
     @classmethod
     def poll(cls, context):
         obj = context.active_object
-        return obj is not None and obj.type == "MESH"
+        if obj is not None and obj.type == "MESH":
+            return True
+        return bound_handle_of(context)[0] is not None
 
     def draw(self, context):
         obj = context.active_object
-        settings = obj.laplace_deform
         layout = self.layout
         layout.use_property_split = True
         layout.use_property_decorate = False
+        if obj.type != "MESH":
+            _draw_handle(layout, context)
+            return
+        settings = obj.laplace_deform
 
         column = layout.column()
         column.prop_search(settings, "anchor_group", obj, "vertex_groups", icon="GROUP_VERTEX")
@@ -74,21 +102,37 @@ class LAPLACE_PT_deform(bpy.types.Panel):
         row.operator("laplace.reset", icon="LOOP_BACK")
         row.operator("laplace.apply", icon="CHECKMARK")
 
-        box = layout.box()
-        stats = box.column(align=True)
-        stats.label(text="Bound" if settings.is_bound else "Not bound")
-        if settings.overlap_count:
-            stats.label(
-                text=f"{settings.overlap_count} anchor vertices are handles (handle wins)",
-                icon="INFO",
-            )
-        # Unbind clears the figures; a Deform without binding shows its own.
-        if settings.is_bound or settings.solve_seconds:
-            _draw_figures(stats, settings)
-        if lifecycle.options_changed(obj):
-            box.label(text="Solver settings changed: they apply at the next update", icon="INFO")
-        if settings.status:
-            box.label(text=settings.status, icon="ERROR")
+        _draw_state(layout, obj)
+
+
+def _draw_handle(layout, context):
+    """The active Empty's view: which mesh and handle it drives, and the live figures."""
+    obj, handle = bound_handle_of(context)
+    column = layout.column(align=True)
+    column.label(text=f"Mesh: {obj.name}", icon="OUTLINER_OB_MESH")
+    column.label(text=f"Handle: {handle.vertex_group}", icon="GROUP_VERTEX")
+    layout.prop(obj.laplace_deform, "live")
+    _draw_state(layout, obj)
+
+
+def _draw_state(layout, obj):
+    """The box of what the binding did: bound or not, the figures, the status."""
+    settings = obj.laplace_deform
+    box = layout.box()
+    stats = box.column(align=True)
+    stats.label(text="Bound" if settings.is_bound else "Not bound")
+    if settings.overlap_count:
+        stats.label(
+            text=f"{settings.overlap_count} anchor vertices are handles (handle wins)",
+            icon="INFO",
+        )
+    # Unbind clears the figures; a Deform without binding shows its own.
+    if settings.is_bound or settings.solve_seconds:
+        _draw_figures(stats, settings)
+    if lifecycle.options_changed(obj):
+        box.label(text="Solver settings changed: they apply at the next update", icon="INFO")
+    if settings.status:
+        box.label(text=settings.status, icon="ERROR")
 
 
 def _draw_figures(stats, settings):

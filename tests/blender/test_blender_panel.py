@@ -65,3 +65,34 @@ def test_unbind_clears_the_figures_and_not_bound_shows_none(bound_strip):
     shown = labels(draw_panel())
     assert "Not bound" in shown
     assert not any(text.startswith(("Bind:", "Solve:", "Iterations:")) for text in shown)
+
+
+def test_the_panel_stays_while_a_bound_handles_empty_is_active(bound_strip):
+    obj, empty = bound_strip
+    activate(empty)
+    assert bpy.types.LAPLACE_PT_deform.poll(bpy.context)
+
+    empty.location.z += 0.5  # a drag step: the live solve runs
+    bpy.context.view_layer.update()
+    shown = labels(draw_panel())
+
+    assert "Mesh: Strip" in shown and "Handle: tip" in shown
+    settings = obj.laplace_deform
+    assert f"Solve: {settings.solve_seconds * 1000:.1f} ms" in shown
+    assert f"Iterations: {settings.last_iterations}" in shown
+    assert f"Largest residual: {settings.max_residual:.2e}" in shown
+    settings.status = "the latest solve failed"
+    assert "the latest solve failed" in labels(draw_panel())
+
+
+def test_the_panel_leaves_for_an_empty_that_drives_no_bound_handle(bound_strip):
+    obj, empty = bound_strip
+    other = bpy.data.objects.new("Unrelated", None)
+    bpy.context.scene.collection.objects.link(other)
+    activate(other)
+    assert not bpy.types.LAPLACE_PT_deform.poll(bpy.context)
+
+    activate(obj)
+    assert bpy.ops.laplace.unbind() == {"FINISHED"}
+    activate(empty)
+    assert not bpy.types.LAPLACE_PT_deform.poll(bpy.context)
