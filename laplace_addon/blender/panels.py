@@ -3,11 +3,42 @@
 The panel shows for an active mesh, and for an active Empty (any object) that
 drives a handle of a bound mesh: selecting the Empty to drag it must not take
 away the solve time, iterations and status the drag is watched by.
+
+At Blender's default sidebar width (220 px at a UI scale of 1) nothing is cut
+off: messages are wrapped to the region's width (``wrapped_label``), labels
+beside a field (property split) are short, and the ARAP settings have a
+sub-panel whose checkbox spans its whole width.
 """
+
+import textwrap
 
 import bpy
 
 from . import lifecycle
+
+# Pixels per character of the UI font at scale 1, on the wide side of its
+# average, and what a panel row spends on margins and an icon.
+CHARACTER_PIXELS = 6.0
+ROW_MARGIN_PIXELS = 40.0
+# Blender's sidebar width at scale 1, for a region that reports none (a script's context).
+SIDEBAR_PIXELS = 220.0
+
+
+def characters_per_line(context):
+    """How many characters of a label fit across the panel in `context`'s region."""
+    region = getattr(context, "region", None)
+    width = region.width if region is not None and region.width > 0 else SIDEBAR_PIXELS
+    # Background Blender has no display and reports a scale of 0.
+    scale = context.preferences.system.ui_scale or 1.0
+    return max(12, int((width - ROW_MARGIN_PIXELS * scale) / (CHARACTER_PIXELS * scale)))
+
+
+def wrapped_label(layout, context, text, icon="NONE"):
+    """`text` as labels of at most ``characters_per_line`` characters, aligned under the icon."""
+    lines = textwrap.wrap(text, characters_per_line(context)) or [""]
+    column = layout.column(align=True)
+    for number, line in enumerate(lines):
+        column.label(text=line, icon=icon if number == 0 or icon == "NONE" else "BLANK1")
 
 
 def bound_handle_of(context):
@@ -29,13 +60,17 @@ def bound_handle_of(context):
 
 
 class LAPLACE_UL_handles(bpy.types.UIList):
-    """One row per handle: its vertex group and its Empty."""
+    """One row per handle: its vertex group, and whether it has an Empty.
+
+    The active handle's Empty is shown under the list at full width: beside the
+    group, half a sidebar cut the names off.
+    """
 
     def draw_item(self, _context, layout, data, item, _icon, _active_data, _active_prop):
         obj = data.id_data
         row = layout.row(align=True)
         row.prop_search(item, "vertex_group", obj, "vertex_groups", text="", icon="GROUP_VERTEX")
-        row.prop(item, "empty", text="", icon="EMPTY_AXIS")
+        row.label(text="", icon="EMPTY_AXIS" if item.empty is not None else "ERROR")
 
 
 class LAPLACE_PT_deform(bpy.types.Panel):
@@ -74,8 +109,13 @@ class LAPLACE_PT_deform(bpy.types.Panel):
         buttons = row.column(align=True)
         buttons.operator("laplace.add_handle", icon="ADD", text="")
         buttons.operator("laplace.remove_handle", icon="REMOVE", text="")
+        if 0 <= settings.active_handle_index < len(settings.handles):
+            active = settings.handles[settings.active_handle_index]
+            row = layout.row()
+            row.use_property_split = False
+            row.prop(active, "empty", text="", icon="EMPTY_AXIS")
         if obj.mode != "EDIT":
-            layout.label(text="Add handles from an Edit Mode selection", icon="INFO")
+            wrapped_label(layout, context, "Add handles from an Edit Mode selection", "INFO")
 
         column = layout.column()
         column.prop(settings, "method")
@@ -83,13 +123,6 @@ class LAPLACE_PT_deform(bpy.types.Panel):
         column.prop(settings, "constraints")
         if settings.constraints == "soft":
             column.prop(settings, "soft_weight")
-        if settings.method == "arap":
-            column.prop(settings, "iterations")
-            column.prop(settings, "tolerance")
-            # Uniform weights are never negative: shown, but inactive.
-            weights_row = column.row()
-            weights_row.active = settings.weights == "cotangent"
-            weights_row.prop(settings, "keep_negative_weights")
         column.prop(settings, "live")
 
         row = layout.row(align=True)
@@ -102,37 +135,71 @@ class LAPLACE_PT_deform(bpy.types.Panel):
         row.operator("laplace.reset", icon="LOOP_BACK")
         row.operator("laplace.apply", icon="CHECKMARK")
 
-        _draw_state(layout, obj)
+        _draw_state(layout, context, obj)
+
+
+class LAPLACE_PT_arap(bpy.types.Panel):
+    """The ARAP settings, for an active mesh whose method is ARAP."""
+
+    bl_label = "ARAP"
+    bl_idname = "LAPLACE_PT_arap"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Laplace"
+    bl_parent_id = "LAPLACE_PT_deform"
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        return obj is not None and obj.type == "MESH" and obj.laplace_deform.method == "arap"
+
+    def draw(self, context):
+        settings = context.active_object.laplace_deform
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        column = layout.column()
+        column.prop(settings, "iterations")
+        column.prop(settings, "tolerance")
+        # A checkbox across the whole width: its label would not fit beside it.
+        # Uniform weights are never negative: shown, but inactive.
+        weights_row = layout.row()
+        weights_row.use_property_split = False
+        weights_row.active = settings.weights == "cotangent"
+        weights_row.prop(settings, "keep_negative_weights")
 
 
 def _draw_handle(layout, context):
     """The active Empty's view: which mesh and handle it drives, and the live figures."""
     obj, handle = bound_handle_of(context)
-    column = layout.column(align=True)
-    column.label(text=f"Mesh: {obj.name}", icon="OUTLINER_OB_MESH")
-    column.label(text=f"Handle: {handle.vertex_group}", icon="GROUP_VERTEX")
+    wrapped_label(layout, context, f"Mesh: {obj.name}", "OUTLINER_OB_MESH")
+    wrapped_label(layout, context, f"Handle: {handle.vertex_group}", "GROUP_VERTEX")
     layout.prop(obj.laplace_deform, "live")
-    _draw_state(layout, obj)
+    _draw_state(layout, context, obj)
 
 
-def _draw_state(layout, obj):
+def _draw_state(layout, context, obj):
     """The box of what the binding did: bound or not, the figures, the status."""
     settings = obj.laplace_deform
     box = layout.box()
     stats = box.column(align=True)
     stats.label(text="Bound" if settings.is_bound else "Not bound")
     if settings.overlap_count:
-        stats.label(
-            text=f"{settings.overlap_count} anchor vertices are handles (handle wins)",
-            icon="INFO",
+        wrapped_label(
+            stats,
+            context,
+            f"{settings.overlap_count} anchor vertices are handles (handle wins)",
+            "INFO",
         )
     # Unbind clears the figures; a Deform without binding shows its own.
     if settings.is_bound or settings.solve_seconds:
         _draw_figures(stats, settings)
     if lifecycle.options_changed(obj):
-        box.label(text="Solver settings changed: they apply at the next update", icon="INFO")
+        wrapped_label(
+            box, context, "Solver settings changed: they apply at the next update", "INFO"
+        )
     if settings.status:
-        box.label(text=settings.status, icon="ERROR")
+        wrapped_label(box, context, settings.status, "ERROR")
 
 
 def _draw_figures(stats, settings):
@@ -142,4 +209,4 @@ def _draw_figures(stats, settings):
     stats.label(text=f"Largest residual: {settings.max_residual:.2e}")
 
 
-CLASSES = (LAPLACE_UL_handles, LAPLACE_PT_deform)
+CLASSES = (LAPLACE_UL_handles, LAPLACE_PT_deform, LAPLACE_PT_arap)

@@ -2,15 +2,22 @@
 
 
 class RecordingLayout:
-    """Stands in for ``UILayout``: records what the draw code asks for."""
+    """Stands in for ``UILayout``: records what the draw code asks for.
 
-    def __init__(self, calls):
+    Each call is recorded as (kind, args, kwargs); ``prop`` and ``prop_search``
+    also record, as kwargs["split"], whether their layout (or a parent) splits
+    the label off to the left (``use_property_split``), as ``UILayout`` does.
+    """
+
+    def __init__(self, calls, use_property_split=False, active=True):
         self.calls = calls
-        self.active = True
+        self.active = active
+        self.use_property_split = use_property_split
+        self.use_property_decorate = True
 
     def _record(self, kind, *args, **kwargs):
         self.calls.append((kind, args, kwargs))
-        return RecordingLayout(self.calls)
+        return RecordingLayout(self.calls, self.use_property_split, self.active)
 
     def row(self, **kwargs):
         return self._record("row", **kwargs)
@@ -24,10 +31,18 @@ class RecordingLayout:
     def prop(self, data, name, **kwargs):
         if not self.active:  # greyed out by the draw code
             self._record("inactive prop", name)
-        return self._record("prop", data, name, **kwargs)
+        return self._record("prop", data, name, split=self.use_property_split, **kwargs)
 
     def prop_search(self, data, name, search_data, search_name, **kwargs):
-        return self._record("prop_search", data, name, search_data, search_name, **kwargs)
+        return self._record(
+            "prop_search",
+            data,
+            name,
+            search_data,
+            search_name,
+            split=self.use_property_split,
+            **kwargs,
+        )
 
     def operator(self, identifier, **kwargs):
         return self._record("operator", identifier, **kwargs)

@@ -96,3 +96,89 @@ def test_the_panel_leaves_for_an_empty_that_drives_no_bound_handle(bound_strip):
     assert bpy.ops.laplace.unbind() == {"FINISHED"}
     activate(empty)
     assert not bpy.types.LAPLACE_PT_deform.poll(bpy.context)
+
+
+# At Blender's default sidebar width (220 px, UI scale 1) a row holds about 30
+# characters of its font (~6 px each) after margins and an icon; a label beside
+# a field (property split, 40% of the row) about 13; one of two buttons in a row 15.
+ROW_CHARACTERS, SPLIT_LABEL_CHARACTERS, BUTTON_CHARACTERS = 30, 13, 15
+
+
+def sidebar_context(active, width=220):
+    region = type("Region", (), {"width": width})()
+    return type(
+        "Context",
+        (),
+        {
+            "active_object": active,
+            "region": region,
+            "preferences": bpy.context.preferences,
+            "scene": bpy.context.scene,
+        },
+    )()
+
+
+def shown_text(kind, args, kwargs):
+    """The text a call puts on screen: its own, or the property's or operator's name."""
+    if "text" in kwargs:
+        return kwargs["text"]
+    if kind in ("prop", "prop_search"):
+        return args[0].bl_rna.properties[args[1]].name
+    category, name = args[0].split(".")
+    return getattr(getattr(bpy.ops, category), name).get_rna_type().name
+
+
+def draw_everything(context):
+    from .test_blender_register import draw_panels
+
+    return draw_panels(context)
+
+
+def assert_nothing_cut_off(calls):
+    for kind, args, kwargs in calls:
+        if kind == "label":
+            assert len(kwargs["text"]) <= ROW_CHARACTERS, kwargs["text"]
+        elif kind in ("prop", "prop_search"):
+            text = shown_text(kind, args, kwargs)
+            limit = SPLIT_LABEL_CHARACTERS if kwargs["split"] else ROW_CHARACTERS
+            assert len(text) <= limit, (text, kwargs["split"])
+        elif kind == "operator":
+            assert len(shown_text(kind, args, kwargs)) <= BUTTON_CHARACTERS, args[0]
+
+
+def test_nothing_is_cut_off_at_the_default_sidebar_width(bound_strip):
+    obj, empty = bound_strip
+    settings = obj.laplace_deform
+    settings.constraints = "soft"  # draws Soft Weight, and differs from the binding's
+    settings.overlap_count = 12
+    status = (
+        "handle 1 of 'Strip' follows 'A Rather Long Empty Name.001' but followed "
+        "'Strip tip' at bind: Bind again"
+    )
+    settings.status = status
+
+    calls = draw_everything(sidebar_context(obj))
+    assert_nothing_cut_off(calls)
+    shown = labels(calls)
+    assert "Solver settings changed:" in " ".join(shown)
+    # The status is wrapped, word for word, over several lines.
+    start = next(number for number, text in enumerate(shown) if text.startswith("handle 1"))
+    lines = shown[start : start + 4]
+    assert " ".join(lines).startswith(status) and len(lines) >= 3
+    assert {"keep_negative_weights", "empty"} <= {
+        args[1] for kind, args, _ in calls if kind == "prop"
+    }
+
+    # The active Empty's view, with a long mesh name.
+    obj.name = "A Character Mesh With A Long Name"
+    assert_nothing_cut_off(draw_everything(sidebar_context(empty)))
+
+
+def test_a_wider_sidebar_wraps_the_status_over_fewer_lines(bound_strip):
+    obj, _ = bound_strip
+    obj.laplace_deform.status = "word " * 40
+
+    def status_lines(width):
+        return sum(1 for text in labels(draw_panel(sidebar_context(obj, width))) if "word" in text)
+
+    assert status_lines(220) > status_lines(600) >= 2

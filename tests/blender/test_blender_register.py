@@ -166,9 +166,19 @@ def test_panel_draws_existing_properties_and_operators(addon, bound):
     labels = [kwargs.get("text") for kind, _, kwargs in calls if kind == "label"]
     assert "something went wrong" in labels
     changed = "Solver settings changed: they apply at the next update"
-    assert (changed in labels) == bound
+    assert (changed in " ".join(labels)) == bound
     drawn = {args[1] for kind, args, _ in calls if kind in ("prop", "prop_search")}
     assert {"anchor_group", "roi_group", "method", "live", "vertex_group", "empty"} <= drawn
+
+
+def draw_panels(context):
+    """The calls of one draw of the main panel and, when it polls, the ARAP sub-panel."""
+    calls = []
+    for panel_type in (bpy.types.LAPLACE_PT_deform, bpy.types.LAPLACE_PT_arap):
+        if panel_type.poll(context):
+            panel = type("PanelStandIn", (), {"layout": RecordingLayout(calls)})()
+            panel_type.draw(panel, context)
+    return calls
 
 
 @pytest.mark.parametrize("method", ["naive", "lse", "arap"])
@@ -176,14 +186,13 @@ def test_panel_shows_the_arap_settings_for_arap_only(addon, method):
     obj = make_strip()
     set_up_handles(obj, method=method)
     activate(obj)
-    calls = []
-    panel = type("PanelStandIn", (), {"layout": RecordingLayout(calls)})()
 
-    bpy.types.LAPLACE_PT_deform.draw(panel, bpy.context)
+    calls = draw_panels(bpy.context)
 
     drawn = {args[1] for kind, args, _ in calls if kind == "prop"}
     arap_settings = {"iterations", "tolerance", "keep_negative_weights"}
     assert drawn & arap_settings == (arap_settings if method == "arap" else set())
+    assert bpy.types.LAPLACE_PT_arap.poll(bpy.context) == (method == "arap")
 
 
 @pytest.mark.parametrize("weights", ["cotangent", "uniform"])
@@ -192,10 +201,8 @@ def test_keep_negative_weights_is_greyed_out_with_uniform_weights(addon, weights
     set_up_handles(obj, method="arap")
     obj.laplace_deform.weights = weights
     activate(obj)
-    calls = []
-    panel = type("PanelStandIn", (), {"layout": RecordingLayout(calls)})()
 
-    bpy.types.LAPLACE_PT_deform.draw(panel, bpy.context)
+    calls = draw_panels(bpy.context)
 
     inactive = {args[0] for kind, args, _ in calls if kind == "inactive prop"}
     assert inactive == ({"keep_negative_weights"} if weights == "uniform" else set())
