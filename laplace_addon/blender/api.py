@@ -20,11 +20,12 @@ import numpy as np
 
 from ..core import LaplacianDeformer
 from ..core.affine import transformed
-from . import lifecycle, stored
+from ..core.symmetry import DEFAULT_TOLERANCE, mirrored_transforms, symmetrized_keeping
+from . import lifecycle, session, stored
 from .checks import as_matrix, check_writable, selection_roles, triangles_of
 from .errors import DeformError
 from .options import deform_options
-from .roles import constraints_from_roles
+from .roles import constraints_from_roles, mirrored_constraints
 
 __all__ = ["DeformError", "apply", "bind", "deform_object", "reset", "unbind"]
 
@@ -41,8 +42,10 @@ def bind(obj, progress=None):
     -------
     dict: object, unknowns, handles (count), overlap (anchor vertices that a
     handle took over), method, backend, lse_solver ("" unless ``lse``),
-    bind_seconds, and status: "" or why the Empties' current poses did not
-    solve (bound all the same; the mesh then shows its rest shape).
+    bind_seconds, symmetry (the mirror axis, "" when off), mirror_gap (the
+    largest gap of the mirror match, a fraction of the bounding-box diagonal),
+    and status: "" or why the Empties' current poses did not solve (bound all
+    the same; the mesh then shows its rest shape).
     """
     binding = lifecycle.bind(obj, progress)
     stats = binding.deformer.stats
@@ -56,6 +59,8 @@ def bind(obj, progress=None):
         "backend": stats.backend,
         "lse_solver": stats.lse_solver,
         "bind_seconds": stats.bind_seconds,
+        "symmetry": settings.symmetry_axis if settings.symmetry else "",
+        "mirror_gap": settings.mirror_gap,
         "status": settings.status,
     }
 
@@ -98,6 +103,8 @@ def deform_object(
     keep_negative_weights=False,
     backend=None,
     lse_solver=None,
+    symmetry=None,
+    symmetry_tolerance=DEFAULT_TOLERANCE,
 ):
     """Deform mesh object `obj` from its rest shape and write the result.
 
@@ -118,6 +125,10 @@ def deform_object(
     backend : "auto" | "cholmod" | "superlu", or None for the add-on preferences
     lse_solver : "auto" | "direct" | "iterative" (``lse`` only), or None for the
         add-on preferences
+    symmetry : None, or "X" | "Y" | "Z" for a mesh symmetric across that local
+        axis: each handle's mirror image moves by the mirrored matrix S M S
+    symmetry_tolerance : the largest accepted gap of the mirror match, a
+        fraction of the bounding-box diagonal
 
     The first call stores the current shape as the rest shape (a hidden point
     attribute); later calls start from it, so the same arguments give the same
@@ -128,7 +139,7 @@ def deform_object(
     dict: object, vertices, triangles, anchors, overlap (anchor vertices that a
     handle took over), handles {name: vertex count}, method, backend,
     lse_solver ("" unless ``lse``), bind_seconds, solve_seconds, iterations,
-    max_residual, energy, and the engine's full ``stats``.
+    max_residual, energy, mirror_gap (0 without symmetry), and the engine's full ``stats``.
 
     Raises
     ------
@@ -145,6 +156,13 @@ def deform_object(
     rest = stored.rest_positions(obj)
     roles, overlap = selection_roles(obj, anchors, names, roi)
     layout = constraints_from_roles(roles)
+    symmetry_setting = None if symmetry is None else (symmetry, symmetry_tolerance)
+    mirror = lifecycle.find_symmetry(obj, rest, symmetry_setting)
+    if mirror is not None:
+        layout = mirrored_constraints(layout, mirror, len(names))
+        matrices = np.concatenate([matrices, mirrored_transforms(mirror, matrices)])
+        # A last handle whose mirror image it holds itself adds no group.
+        matrices = matrices[: int(layout.handle_ids.max()) + 1]
     triangles = triangles_of(obj)
     start = time.perf_counter()
     try:
@@ -166,6 +184,9 @@ def deform_object(
             rest[layout.handles], layout.handle_ids, np.asarray(matrices, dtype=np.float64)
         )
         positions = deformer.deform(targets, warm_start=False)
+        if mirror is not None:
+            kept = session.kept_vertices(layout, len(positions))
+            positions = symmetrized_keeping(mirror, positions, kept)
     except ValueError as error:
         raise DeformError(f"cannot deform '{obj.name}': {error}") from error
     total_seconds = time.perf_counter() - start
@@ -193,5 +214,6 @@ def deform_object(
         "iterations": stats.iterations,
         "max_residual": stats.max_residual,
         "energy": stats.energy,
+        "mirror_gap": 0.0 if mirror is None else lifecycle.relative_gap(mirror, rest),
         "stats": stats.as_dict(),
     }

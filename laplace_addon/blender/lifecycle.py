@@ -17,6 +17,7 @@ import bpy
 import mathutils
 import numpy as np
 
+from ..core.symmetry import find_mirror
 from . import mesh_io, preferences, session, stored
 from .checks import check_writable, selection_roles, triangles_of
 from .errors import DeformError
@@ -43,13 +44,47 @@ def options_for(obj):
         raise DeformError(f"the solver settings of '{obj.name}': {error}") from None
 
 
+def symmetry_of(settings):
+    """(axis name, tolerance) of an object's symmetry setting, or None when it is off."""
+    return (settings.symmetry_axis, settings.symmetry_tolerance) if settings.symmetry else None
+
+
+def find_symmetry(obj, rest, symmetry):
+    """The ``core.symmetry.Mirror`` of `obj`'s (n, 3) `rest` for `symmetry`, or None.
+
+    `symmetry` is None or (axis name, tolerance), as ``symmetry_of`` gives.
+    Raises ``DeformError`` naming the axis when the rest shape is not symmetric
+    across it within the tolerance.
+    """
+    if symmetry is None:
+        return None
+    axis, tolerance = symmetry
+    try:
+        return find_mirror(rest, axis, tolerance)
+    except ValueError as error:
+        raise DeformError(
+            f"'{obj.name}' cannot be mirrored across its local {axis}: {error}"
+        ) from None
+
+
+def relative_gap(mirror, rest):
+    """The mirror's largest gap as a fraction of the (n, 3) rest shape's bounding-box diagonal."""
+    diagonal = float(np.linalg.norm(np.ptp(rest, axis=0))) or 1.0
+    return mirror.largest_gap / diagonal
+
+
+def fits(binding, obj):
+    """Whether `binding` is what `obj`'s solver options and symmetry setting build now."""
+    return binding.fits(options_for(obj)) and binding.symmetry == symmetry_of(obj.laplace_deform)
+
+
 def options_changed(obj):
     """True when `obj` has a binding built with options its settings no longer ask for."""
     binding = session.lookup_any(obj)
     if binding is None:
         return False
     try:
-        return not binding.fits(options_for(obj))
+        return not fits(binding, obj)
     except DeformError:
         return True
 
@@ -147,12 +182,20 @@ def bind(obj, progress=None):
     )
     triangles = triangles_of(obj)
     options = options_for(obj)
+    mirror = find_symmetry(obj, rest, symmetry_of(settings))
     report(0.3)
     topology = mesh_io.topology_signature(obj.data)
     session.trust_topology(obj.data.name, mesh_io.element_counts(obj.data), topology)
     try:
         binding = session.Binding.build(
-            rest, triangles, roles, topology, len(settings.handles), options
+            rest,
+            triangles,
+            roles,
+            topology,
+            len(settings.handles),
+            options,
+            mirror,
+            symmetry_of(settings),
         )
     except ValueError as error:
         raise DeformError(f"cannot bind '{obj.name}': {error}") from error
@@ -169,6 +212,7 @@ def bind(obj, progress=None):
         session.store(obj, binding)
         settings.is_bound = True
         settings.overlap_count = overlap
+        settings.mirror_gap = relative_gap(mirror, rest) if mirror is not None else 0.0
         settings.bind_seconds = binding.deformer.stats.bind_seconds
         settings.solve_seconds = 0.0
         settings.last_iterations = 0
@@ -213,6 +257,8 @@ def rebind_from_file(obj):
             saved.topology,
             saved.handle_count,
             options,
+            find_symmetry(obj, saved.rest, symmetry_of(settings)),
+            symmetry_of(settings),
         )
     except ValueError as error:
         raise DeformError(f"cannot rebind '{obj.name}': {error}") from error
@@ -232,11 +278,7 @@ def current_binding(obj):
     binding = session.lookup_any(obj)
     # A rebuild verifies the topology and positions itself, so they are checked here
     # only to keep a binding: checking first would read and sign the positions twice.
-    if (
-        binding is None
-        or not binding.fits(options_for(obj))
-        or binding.topology != current_topology(obj)
-    ):
+    if binding is None or not fits(binding, obj) or binding.topology != current_topology(obj):
         binding = rebind_from_file(obj)
     if binding.handle_count != len(obj.laplace_deform.handles):
         raise DeformError(f"the handles of '{obj.name}' changed since it was bound: Bind again")
@@ -251,7 +293,7 @@ def _live_state(obj, depsgraph):
     check_bound_handles(obj)
     deltas, local_matrices = handle_deltas(obj, depsgraph)
     cached = session.lookup_any(obj)
-    if cached is not None and not cached.fits(options_for(obj)):
+    if cached is not None and not fits(cached, obj):
         return deltas, local_matrices, True  # a solver setting changed: show its result now
     due = not all(
         stored.is_recorded(handle.solved_matrix)

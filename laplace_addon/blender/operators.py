@@ -131,11 +131,17 @@ class LAPLACE_OT_bind(_ObjectOperator, bpy.types.Operator):
             f", {info['overlap']} anchor vertices taken over by handles" if info["overlap"] else ""
         )
         solver = ", ".join(name for name in (info["backend"], info["lse_solver"]) if name)
+        mirrored = (
+            f", mirrored across {info['symmetry']} (largest gap {info['mirror_gap']:.1e} of the "
+            f"diagonal, tolerance {obj.laplace_deform.symmetry_tolerance:g})"
+            if info["symmetry"]
+            else ""
+        )
         if info["status"]:  # bound, but the Empties' current poses did not solve
             self.report({"WARNING"}, info["status"])
         return (
             f"Bound '{obj.name}': {info['unknowns']} unknowns, {info['handles']} handle(s) "
-            f"in {info['bind_seconds']:.3f} s ({solver}){overlap}"
+            f"in {info['bind_seconds']:.3f} s ({solver}){overlap}{mirrored}"
         )
 
 
@@ -171,6 +177,8 @@ class LAPLACE_OT_deform(_ObjectOperator, bpy.types.Operator):
                 for handle, delta in zip(settings.handles, deltas, strict=True)
             },
             roi=settings.roi_group or None,
+            symmetry=settings.symmetry_axis if settings.symmetry else None,
+            symmetry_tolerance=settings.symmetry_tolerance,
             **setting_values(settings),
         )
         settings.bind_seconds = info["bind_seconds"]
@@ -178,6 +186,7 @@ class LAPLACE_OT_deform(_ObjectOperator, bpy.types.Operator):
         settings.last_iterations = info["iterations"]
         settings.max_residual = info["max_residual"]
         settings.overlap_count = info["overlap"]
+        settings.mirror_gap = info["mirror_gap"]
         return (
             f"Deformed '{obj.name}' ({info['method']}): {info['iterations']} iteration(s), "
             f"largest residual {info['max_residual']:.2e}, {info['total_seconds']:.3f} s"

@@ -169,6 +169,39 @@ class LAPLACE_PT_arap(bpy.types.Panel):
         weights_row.prop(settings, "keep_negative_weights")
 
 
+class LAPLACE_PT_symmetry(bpy.types.Panel):
+    """Mirror symmetry, switched on in the header, for an active mesh."""
+
+    bl_label = "Symmetry"
+    bl_idname = "LAPLACE_PT_symmetry"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Laplace"
+    bl_parent_id = "LAPLACE_PT_deform"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        return obj is not None and obj.type == "MESH"
+
+    def draw_header(self, context):
+        self.layout.prop(context.active_object.laplace_deform, "symmetry", text="")
+
+    def draw(self, context):
+        settings = context.active_object.laplace_deform
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        column = layout.column()
+        column.active = settings.symmetry
+        column.row().prop(settings, "symmetry_axis", expand=True)
+        column.prop(settings, "symmetry_tolerance")
+        if settings.is_bound and settings.symmetry:
+            gap = f"Largest gap at Bind: {settings.mirror_gap:.1e} of the diagonal"
+            wrapped_label(layout, context, gap, "MOD_MIRROR")
+
+
 def _draw_handle(layout, context):
     """The active Empty's view: which mesh and handle it drives, and the live figures."""
     obj, handle = bound_handle_of(context)
@@ -209,4 +242,4 @@ def _draw_figures(stats, settings):
     stats.label(text=f"Largest residual: {settings.max_residual:.2e}")
 
 
-CLASSES = (LAPLACE_UL_handles, LAPLACE_PT_deform, LAPLACE_PT_arap)
+CLASSES = (LAPLACE_UL_handles, LAPLACE_PT_deform, LAPLACE_PT_arap, LAPLACE_PT_symmetry)

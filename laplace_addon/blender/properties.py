@@ -3,7 +3,8 @@
 The names are the public scripting surface (``anchor_group``, ``roi_group``,
 ``handles`` with ``vertex_group`` and ``empty``, ``method``, ``weights``,
 ``constraints``, ``soft_weight``, ``iterations``, ``tolerance``,
-``keep_negative_weights``, ``live``). The rest is state written by the
+``keep_negative_weights``, ``symmetry``, ``symmetry_axis``, ``symmetry_tolerance``,
+``live``). The rest is state written by the
 operators: whether the object is bound, each handle's reference transform, and
 the numbers the panel shows.
 
@@ -15,6 +16,7 @@ means "not recorded"; Add Handle, Bind and Apply record them.
 import bpy
 
 from ..core import CONSTRAINTS, METHODS, WEIGHTS
+from ..core.symmetry import AXES, DEFAULT_TOLERANCE
 
 _METHOD_ITEMS = {
     "naive": ("Naive", "The report's method: rest Laplacian coordinates, not rotation invariant"),
@@ -132,6 +134,31 @@ class LaplaceDeformSettings(bpy.types.PropertyGroup):
         ),
         default=False,
     )
+    symmetry: bpy.props.BoolProperty(
+        name="Symmetry",
+        description=(
+            "For a mesh symmetric across a plane of its local axes: each handle's motion is "
+            "mirrored onto the mirror images of its vertices, found at Bind"
+        ),
+        default=False,
+    )
+    symmetry_axis: bpy.props.EnumProperty(
+        name="Axis",
+        description="The local axis the mirror plane is normal to (Blender mirrors across X)",
+        items=[(axis, axis, f"Mirror across the local {axis} axis") for axis in AXES],
+        default="X",
+    )
+    symmetry_tolerance: bpy.props.FloatProperty(
+        name="Tolerance",
+        description=(
+            "The farthest a vertex's mirror image may be from a vertex, as a fraction of the "
+            "mesh's bounding-box diagonal"
+        ),
+        default=DEFAULT_TOLERANCE,
+        min=1e-9,
+        max=0.1,
+        precision=6,
+    )
     live: bpy.props.BoolProperty(
         name="Live",
         description="Re-solve whenever a bound handle's Empty moves, and on frame changes",
@@ -142,6 +169,11 @@ class LaplaceDeformSettings(bpy.types.PropertyGroup):
     is_bound: bpy.props.BoolProperty(name="Bound", options={"HIDDEN"})
     overlap_count: bpy.props.IntProperty(
         name="Overlap", description="Anchor vertices that are also in a handle group (handle wins)"
+    )
+    mirror_gap: bpy.props.FloatProperty(
+        name="Mirror Gap",
+        description="Symmetry: the largest gap found at Bind, as a fraction of the diagonal",
+        precision=9,
     )
     bind_seconds: bpy.props.FloatProperty(name="Bind Time", unit="TIME_ABSOLUTE", precision=3)
     solve_seconds: bpy.props.FloatProperty(name="Solve Time", unit="TIME_ABSOLUTE", precision=3)

@@ -14,6 +14,8 @@ import dataclasses
 
 import numpy as np
 
+from ..core.symmetry import mirrored_handles
+
 ROLE_OUTSIDE = -1
 ROLE_FREE = 0
 ROLE_ANCHOR = 1
@@ -75,4 +77,22 @@ def constraints_from_roles(roles):
         handles=handles,
         handle_ids=roles[handles] - ROLE_FIRST_HANDLE,
         roi=roi,
+    )
+
+
+def mirrored_constraints(constraints, mirror, handle_count):
+    """`constraints` with each handle's mirror image as a handle of its own.
+
+    Handle k's mirrored vertices (``core.symmetry.mirrored_handles``: those no
+    handle holds already) form group ``handle_count + k``, moved by S M_k S.
+    They leave the anchors (a handle wins, as for a handle group that overlaps
+    the anchors) and join the region of interest, if any.
+    """
+    extra, extra_groups = mirrored_handles(mirror, constraints.handles, constraints.handle_ids)
+    roi = constraints.roi
+    return Constraints(
+        anchors=np.setdiff1d(constraints.anchors, extra),
+        handles=np.concatenate([constraints.handles, extra]),
+        handle_ids=np.concatenate([constraints.handle_ids, extra_groups + handle_count]),
+        roi=None if roi is None else np.union1d(roi, extra),
     )

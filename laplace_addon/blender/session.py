@@ -11,9 +11,12 @@ Imports no ``bpy``.
 
 import dataclasses
 
+import numpy as np
+
 from ..core import LaplacianDeformer
 from ..core.options import DeformOptions
-from .roles import Constraints, constraints_from_roles
+from ..core.symmetry import Mirror, mirrored_transforms, symmetrized_keeping
+from .roles import Constraints, constraints_from_roles, mirrored_constraints
 
 
 @dataclasses.dataclass
@@ -25,14 +28,22 @@ class Binding:
     topology: str
     handle_count: int
     options: DeformOptions  # the options it was built with
+    mirror: Mirror | None = None  # the symmetry it mirrors handle motions by, if any
+    symmetry: tuple | None = None  # the (axis name, tolerance) the mirror was found with
 
     @classmethod
-    def build(cls, rest, triangles, roles, topology, handle_count, options):
+    def build(
+        cls, rest, triangles, roles, topology, handle_count, options, mirror=None, symmetry=None
+    ):
         """Bind: factor the system for `roles` with ``DeformOptions`` `options`.
 
         rest : (n, 3) float64, triangles : (m, 3) int, roles : (n,) int (``roles``).
+        With a `mirror`, each handle's mirrored vertices are handles too
+        (``roles.mirrored_constraints``); `symmetry` records what found it.
         """
         constraints = constraints_from_roles(roles)
+        if mirror is not None:
+            constraints = mirrored_constraints(constraints, mirror, handle_count)
         deformer = LaplacianDeformer(
             rest,
             triangles,
@@ -43,15 +54,38 @@ class Binding:
             affine_groups=constraints.handle_ids,
             **options.as_dict(),
         )
-        return cls(deformer, constraints, topology, handle_count, options)
+        return cls(deformer, constraints, topology, handle_count, options, mirror, symmetry)
 
     def fits(self, options):
         """Whether `options` build the same deformer as this binding's (``relevant``)."""
         return self.options.relevant() == options.relevant()
 
     def solve(self, matrices, warm_start=True):
-        """(n, 3) positions with handle k moved by ``matrices[k]`` from rest."""
-        return self.deformer.deform_affine(matrices, warm_start=warm_start)
+        """(n, 3) positions with handle k moved by ``matrices[k]`` (its mirror image by S M S)."""
+        if self.mirror is not None:
+            mirrored = np.concatenate([matrices, mirrored_transforms(self.mirror, matrices)])
+            # A last handle whose mirror image it holds itself adds no group.
+            matrices = mirrored[: self.deformer.affine_group_count]
+        positions = self.deformer.deform_affine(matrices, warm_start=warm_start)
+        if self.mirror is None:
+            return positions
+        return symmetrized_keeping(
+            self.mirror, positions, kept_vertices(self.constraints, len(positions))
+        )
+
+
+def kept_vertices(constraints, count):
+    """(count,) bool: the vertices a solve keeps where its constraints put them.
+
+    Anchors, handles, and the vertices outside the region of interest.
+    """
+    kept = np.zeros(count, dtype=bool)
+    if constraints.roi is not None:
+        kept[:] = True
+        kept[constraints.roi] = False
+    kept[constraints.anchors] = True
+    kept[constraints.handles] = True
+    return kept
 
 
 _bindings = {}

@@ -15,6 +15,18 @@ symmetric constraints on a symmetric mesh, the energies of ``naive`` and
 ``lse`` (convex, with a unique minimizer) have a symmetric solution, and
 ARAP's iteration keeps a symmetric start symmetric; ``symmetrized`` removes
 what rounding leaves, ½ (V + S V[mirror]).
+
+That holds when the discrete operators are symmetric too, which needs a
+mirror-symmetric triangulation: a quad mesh triangulated face by face
+(Blender's loop triangles) splits a quad and its mirror image along
+diagonals that need not mirror each other, so its cotangent and uniform
+Laplacians, and the solution, are only nearly symmetric. ``symmetrized_keeping``
+then projects the solution onto mirror symmetry without touching the
+constrained vertices: each free vertex is averaged with the mirror image of
+its partner, or takes that image when the partner is constrained. With
+constraints that are themselves symmetric (anchors mapped onto anchors, a
+mirrored handle moved by S M S, on a rest shape symmetric to rounding) the
+result is symmetric to rounding and the constraints stay exactly met.
 """
 
 import dataclasses
@@ -141,6 +153,29 @@ def symmetrized(mirror, positions):
     """½ (V + S V[mirror]): the nearest mirror-symmetric positions, (n, 3)."""
     positions = np.asarray(positions, dtype=np.float64)
     return 0.5 * (positions + reflect(positions[mirror.indices], mirror.axis))
+
+
+def symmetrized_keeping(mirror, positions, kept):
+    """The mirror-symmetric positions nearest `positions` that leave the `kept` vertices alone.
+
+    Parameters
+    ----------
+    mirror : Mirror
+    positions : (n, 3) float64
+    kept : (n,) bool, the vertices whose positions stay (anchors, handles, outside the region)
+
+    Returns
+    -------
+    (n, 3) float64: v_i where kept; S v_mirror[i] where only the partner is kept;
+    ½ (v_i + S v_mirror[i]) otherwise
+    """
+    positions = np.asarray(positions, dtype=np.float64)
+    kept = np.asarray(kept, dtype=bool)
+    result = symmetrized(mirror, positions)
+    follows = ~kept & kept[mirror.indices]
+    result[follows] = reflect(positions[mirror.indices[follows]], mirror.axis)
+    result[kept] = positions[kept]
+    return result
 
 
 def asymmetry(mirror, positions):

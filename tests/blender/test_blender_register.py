@@ -174,9 +174,15 @@ def test_panel_draws_existing_properties_and_operators(addon, bound):
 def draw_panels(context):
     """The calls of one draw of the main panel and, when it polls, the ARAP sub-panel."""
     calls = []
-    for panel_type in (bpy.types.LAPLACE_PT_deform, bpy.types.LAPLACE_PT_arap):
+    for panel_type in (
+        bpy.types.LAPLACE_PT_deform,
+        bpy.types.LAPLACE_PT_arap,
+        bpy.types.LAPLACE_PT_symmetry,
+    ):
         if panel_type.poll(context):
             panel = type("PanelStandIn", (), {"layout": RecordingLayout(calls)})()
+            if hasattr(panel_type, "draw_header"):
+                panel_type.draw_header(panel, context)
             panel_type.draw(panel, context)
     return calls
 
@@ -205,7 +211,8 @@ def test_keep_negative_weights_is_greyed_out_with_uniform_weights(addon, weights
     calls = draw_panels(bpy.context)
 
     inactive = {args[0] for kind, args, _ in calls if kind == "inactive prop"}
-    assert inactive == ({"keep_negative_weights"} if weights == "uniform" else set())
+    expected = {"keep_negative_weights"} if weights == "uniform" else set()
+    assert inactive & {"keep_negative_weights"} == expected
 
 
 def test_root_shim_exposes_register_only_when_imported_as_a_package():

@@ -11,6 +11,7 @@ from laplace_addon.core.symmetry import (
     mirrored_transforms,
     reflect,
     symmetrized,
+    symmetrized_keeping,
 )
 from tests.meshes import grid, rotation
 
@@ -97,3 +98,42 @@ def test_a_mirrored_edit_is_symmetric_to_rounding(plate, method):
     exact = symmetrized(mirror, result)
     assert asymmetry(mirror, exact) < 1e-14
     np.testing.assert_allclose(exact, result, atol=1e-9)
+
+
+def test_symmetrized_keeping_leaves_the_kept_vertices_and_makes_the_rest_symmetric():
+    # A plate with a triangulation that does not mirror (every quad split the same way):
+    # the edit is only nearly symmetric, and the projection makes it symmetric.
+    vertices, triangles = grid(rows=9, cols=9, size=2.0)
+    vertices[:, 0] -= 1.0
+    mirror = find_mirror(vertices, "X")
+    anchors = np.flatnonzero(vertices[:, 1] < 0.2)
+    handle = np.flatnonzero((vertices[:, 0] > 0.4) & (vertices[:, 1] > 1.6))
+    extra, extra_groups = mirrored_handles(mirror, handle, np.zeros(len(handle), int))
+    handles = np.concatenate([handle, extra])
+    motion = np.eye(4)
+    motion[:3, :3] = rotation([0, 1, 0], 25)
+    motion[:3, 3] = [0.2, 0.1, 0.4]
+    transforms = np.stack([motion, mirrored_transforms(mirror, motion[None])[0]])
+    deformer = LaplacianDeformer(
+        vertices,
+        triangles,
+        anchors,
+        handles,
+        method="lse",
+        affine_groups=np.concatenate([np.zeros(len(handle), int), extra_groups + 1]),
+    )
+    result = deformer.deform_affine(transforms)
+    assert asymmetry(mirror, result) > 1e-3  # the triangulation shows
+
+    kept = np.zeros(len(vertices), dtype=bool)
+    kept[anchors] = kept[handles] = True
+    projected = symmetrized_keeping(mirror, result, kept)
+
+    np.testing.assert_array_equal(projected[kept], result[kept])
+    assert asymmetry(mirror, projected) < 1e-14
+    # A free vertex whose partner is kept takes the partner's mirror image.
+    lonely = np.array([3])
+    only_partner = np.zeros(len(vertices), dtype=bool)
+    only_partner[mirror.indices[lonely]] = True
+    moved = symmetrized_keeping(mirror, result, only_partner)
+    np.testing.assert_allclose(moved[lonely], reflect(result[mirror.indices[lonely]], 0))
