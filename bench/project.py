@@ -21,6 +21,9 @@
 - ``arap_first_iteration``: ``deform(targets, warm_start=False)`` with one
   iteration: the first guess (whatever the engine uses) plus one iteration,
   what a cold one-iteration solve costs beside libigl's from the rest shape.
+- ``distortion_stretch`` / ``distortion_arap``: ``core.distortion.vertex_distortion``
+  of the naive update's shape, what each live solve adds when the
+  ``distortion`` setting is on (to set beside ``update_naive``; nothing when off).
 - ``floor_naive``: the raw backend solve of three right-hand sides of the naive
   system L̄ᵀL̄ on the free vertices, factored by ``core.factorize`` — the floor
   a ``naive`` update is compared with; ``floor_laplacian`` the same for the
@@ -33,6 +36,8 @@ in processes that hold the engine alone.
 import numpy as np
 
 from laplace_addon.core import LaplacianDeformer, cotangent_laplacian, factorize, row_normalized
+from laplace_addon.core.distortion import KINDS as DISTORTION_KINDS
+from laplace_addon.core.distortion import vertex_distortion
 
 BIND_METHODS = ("naive", "lse", "arap")
 UPDATE_METHODS = ("naive", "lse")
@@ -62,6 +67,7 @@ class Project:
         *(f"targets_{m}" for m in UPDATE_METHODS),
         "arap_iteration",
         "arap_first_iteration",
+        *(f"distortion_{k}" for k in DISTORTION_KINDS),
         "floor_naive",
         "floor_laplacian",
     )
@@ -74,6 +80,7 @@ class Project:
         self.drags = set()
         self.floors = {}
         self.arap_one = None
+        self.deformed = None
         self.result = None
         self.registered = None
 
@@ -119,6 +126,8 @@ class Project:
             self.drags.add(method)
         elif kind in ("deform", "targets") and method not in self.deformers:
             self.deformers[method] = self.deformer(method)
+        elif kind == "distortion" and self.deformed is None:
+            self.deformed = self.deformer("naive").deform_affine(self.case.motion[None])
         elif kind == "arap" and self.arap_one is None:
             self.arap_one = self.deformer("arap", max_iterations=1, tolerance=0.0)
         elif kind == "floor" and method not in self.floors:
@@ -152,6 +161,8 @@ class Project:
             self.result = self.arap_one.deform(self.targets, warm_start=True)
         elif phase == "arap_first_iteration":
             self.result = self.arap_one.deform(self.targets, warm_start=False)
+        elif kind == "distortion":
+            vertex_distortion(self.case.vertices, self.deformed, self.case.triangles, method)
         else:
             self.floors[method].solve(self.floor_rhs)
 

@@ -60,6 +60,8 @@ LABELS = {
     "project.targets_lse": "engine deform(targets), lse",
     "project.arap_iteration": "project ARAP iteration (warm)",
     "project.arap_first_iteration": "project ARAP first guess + 1 iteration",
+    "project.distortion_stretch": "distortion with each solve, stretch",
+    "project.distortion_arap": "distortion with each solve, arap",
     "project.floor_naive": "floor: solve 3 RHS, L̄ᵀL̄",
     "project.floor_laplacian": "floor: solve 3 RHS, L",
     "blender.bind": "Blender modifier bind",

@@ -22,7 +22,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 PROJECT_PHASES = {
     "bind_naive", "bind_lse", "bind_arap", "update_naive", "update_lse", "drag_synchronous",
     "drag_coalesced", "deform_naive", "deform_lse", "targets_naive", "targets_lse",
-    "arap_iteration", "arap_first_iteration",
+    "arap_iteration", "arap_first_iteration", "distortion_stretch", "distortion_arap",
     "floor_naive", "floor_laplacian",
 }  # fmt: skip
 PHASES = (

@@ -21,7 +21,7 @@ import numpy as np
 from ..core import LaplacianDeformer
 from ..core.affine import transformed
 from ..core.symmetry import DEFAULT_TOLERANCE, mirrored_transforms, symmetrized_keeping
-from . import lifecycle, session, stored
+from . import distortion, lifecycle, session, stored
 from .checks import as_matrix, check_writable, selection_roles, triangles_of
 from .errors import DeformError
 from .options import deform_options
@@ -194,6 +194,7 @@ def deform_object(
     if not stored.has_rest(obj):
         stored.store_rest(obj, rest)
     stored.write_shape(obj, positions)
+    distortion.write(obj, rest, positions, triangles)
     stats = deformer.stats
     return {
         "object": obj.name,

@@ -18,7 +18,7 @@ import mathutils
 import numpy as np
 
 from ..core.symmetry import find_mirror
-from . import mesh_io, preferences, session, stored
+from . import distortion, mesh_io, preferences, session, stored
 from .checks import check_writable, selection_roles, triangles_of
 from .errors import DeformError
 from .guard import handlers_paused
@@ -209,6 +209,7 @@ def bind(obj, progress=None):
             stored.set_reference(handle, pose)
             stored.record_bound(handle)
         stored.write_shape(obj, rest)
+        distortion.write(obj, rest, rest, triangles)
         session.store(obj, binding)
         settings.is_bound = True
         settings.overlap_count = overlap
@@ -340,6 +341,7 @@ def solve_live(obj, depsgraph=None, force=False, warm_start=None):
             raise DeformError(f"cannot solve '{obj.name}': {error}") from error
     stored.write_shape(obj, positions)
     with handlers_paused():
+        distortion.write(obj, binding.deformer.rest, positions, binding.deformer.triangles)
         for handle, current in zip(settings.handles, local_matrices, strict=True):
             stored.set_solved(handle, current)
         _record_stats(settings, binding)
@@ -357,6 +359,8 @@ def reset(obj):
     world = np.array(obj.matrix_world)
     with handlers_paused():
         stored.write_shape(obj, rest)
+        if settings.distortion != "none":
+            distortion.write(obj, rest, rest, mesh_io.loop_triangles(obj.data))
         for handle in settings.handles:
             if handle.empty is not None and stored.is_recorded(handle.bind_matrix):
                 bind_world = world @ stored.pose(handle.bind_matrix)
@@ -384,6 +388,8 @@ def unbind(obj):
     with handlers_paused():
         if rest is not None:
             stored.write_shape(obj, rest)
+            if obj.laplace_deform.distortion != "none":
+                distortion.write(obj, rest, rest, mesh_io.loop_triangles(obj.data))
         _forget(obj)
     return warning
 

@@ -10,7 +10,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix, Vector
 
-from . import api, mesh_io, poses, preferences
+from . import api, distortion, mesh_io, poses, preferences
 from .errors import DeformError
 from .options import setting_values
 
@@ -215,6 +215,22 @@ class LAPLACE_OT_apply(_ObjectOperator, bpy.types.Operator):
         return f"Applied: the current shape of '{obj.name}' is its new rest shape"
 
 
+class LAPLACE_OT_show_distortion(_ObjectOperator, bpy.types.Operator):
+    """Colour the 3D Views by the distortion of the latest solve, or back as they were"""
+
+    bl_idname = "laplace.show_distortion"
+    bl_label = "Show Distortion"
+    # The viewport's shading is not part of the undo history.
+    bl_options = {"REGISTER"}
+
+    def run(self, context, obj):
+        try:
+            now_shown = distortion.toggle_display(obj, context.screen)
+        except ValueError as error:
+            raise DeformError(str(error)) from None
+        return "Showing the distortion" if now_shown else "Viewport colours restored"
+
+
 CLASSES = (
     LAPLACE_OT_add_handle,
     LAPLACE_OT_remove_handle,
@@ -223,4 +239,5 @@ CLASSES = (
     LAPLACE_OT_deform,
     LAPLACE_OT_reset,
     LAPLACE_OT_apply,
+    LAPLACE_OT_show_distortion,
 )

@@ -14,7 +14,7 @@ import textwrap
 
 import bpy
 
-from . import lifecycle
+from . import distortion, lifecycle
 
 # Pixels per character of the UI font at scale 1, on the wide side of its
 # average, and what a panel row spends on margins and an icon.
@@ -123,6 +123,17 @@ class LAPLACE_PT_deform(bpy.types.Panel):
         column.prop(settings, "constraints")
         if settings.constraints == "soft":
             column.prop(settings, "soft_weight")
+        column.prop(settings, "distortion")
+        if settings.distortion != "none" or distortion.shown(obj):
+            shown = distortion.shown(obj)
+            row = layout.row()
+            row.operator(
+                "laplace.show_distortion",
+                text="Hide Distortion" if shown else "Show Distortion",
+                icon="COLOR",
+                depress=shown,
+            )
+        column = layout.column()
         column.prop(settings, "live")
 
         row = layout.row(align=True)

@@ -4,7 +4,7 @@ The names are the public scripting surface (``anchor_group``, ``roi_group``,
 ``handles`` with ``vertex_group`` and ``empty``, ``method``, ``weights``,
 ``constraints``, ``soft_weight``, ``iterations``, ``tolerance``,
 ``keep_negative_weights``, ``symmetry``, ``symmetry_axis``, ``symmetry_tolerance``,
-``live``). The rest is state written by the
+``distortion``, ``live``). The rest is state written by the
 operators: whether the object is bound, each handle's reference transform, and
 the numbers the panel shows.
 
@@ -158,6 +158,30 @@ class LaplaceDeformSettings(bpy.types.PropertyGroup):
         min=1e-9,
         max=0.1,
         precision=6,
+    )
+    distortion: bpy.props.EnumProperty(
+        name="Distortion",
+        description="With each solve, write the local distortion as point attributes",
+        items=[
+            ("none", "Off", "Write nothing (costs nothing)"),
+            (
+                "stretch",
+                "Stretch",
+                "Mean edge-length change |ℓ′/ℓ − 1| at each vertex (0.1: edges 10% longer or "
+                "shorter)",
+            ),
+            (
+                "arap",
+                "ARAP Energy",
+                "Each vertex's ARAP cell energy relative to the cell's size: also sees shear "
+                "and bending",
+            ),
+        ],
+        default="none",
+    )
+    # "color type|active colour attribute" before Show Distortion, "" while not shown.
+    distortion_shown_from: bpy.props.StringProperty(
+        name="Distortion Shown From", options={"HIDDEN"}
     )
     live: bpy.props.BoolProperty(
         name="Live",

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import LaplacianDeformer
+from ..core import LaplacianDeformer, distortion
 from ..io import selection_files, transforms
 from ..io.obj_text import ObjError
 from . import options
@@ -133,6 +133,13 @@ def _deform(plan, index, progress):
         **solve,
         "max_residual": stats.max_residual,
         "unconstrained_vertices": stats.unconstrained_vertices,
+        # Mean and largest per-vertex distortion (core.distortion), dimensionless.
+        "distortion": {
+            kind: distortion.summary(
+                distortion.vertex_distortion(source.vertices, positions, source.triangles, kind)
+            )
+            for kind in distortion.KINDS
+        },
     }
     return _Job(source, output, positions, report, plan.y_up)
 

@@ -149,6 +149,7 @@ def assert_nothing_cut_off(calls):
 def test_nothing_is_cut_off_at_the_default_sidebar_width(bound_strip):
     obj, empty = bound_strip
     settings = obj.laplace_deform
+    settings.distortion = "arap"  # draws Show Distortion
     settings.constraints = "soft"  # draws Soft Weight, and differs from the binding's
     settings.overlap_count = 12
     status = (

@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from laplace_addon.core import LaplacianDeformer
+from laplace_addon.core import LaplacianDeformer, distortion
 from laplace_addon.io import transforms
 from tests.meshes import shared_mesh_path as shared_mesh
 from tests.meshes import tube
@@ -88,6 +88,10 @@ def test_cli_gives_the_engines_result(tube_case, method):
     assert report["method"] == method and report["vertices"] == len(rest)
     assert report["handle_vertices"] == len(top) and report["anchor_vertices"] == len(index[0])
     assert report["max_residual"] < 1e-12
+    for kind in distortion.KINDS:
+        values = distortion.vertex_distortion(rest, expected, case["faces"], kind)
+        assert report["distortion"][kind] == pytest.approx(distortion.summary(values), abs=1e-12)
+    assert report["distortion"]["stretch"]["max"] > 0.01  # a twist of 60° strains the tube
 
 
 def test_lse_solver_option_reaches_the_engine_and_the_report(tube_case):
