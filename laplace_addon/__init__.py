@@ -36,7 +36,15 @@ def unregister():
 
 
 # The scripting API, loaded with the Blender layer on first use (``blender.api``).
-_SCRIPTING_API = ("deform_object", "bind", "unbind", "reset", "apply", "DeformError")
+_SCRIPTING_API = (
+    "deform_object",
+    "bind",
+    "unbind",
+    "reset",
+    "apply",
+    "apply_as_shape_key",
+    "DeformError",
+)
 
 
 def __getattr__(name):

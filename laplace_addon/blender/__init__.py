@@ -9,7 +9,10 @@ is registered, so Blender's own unregister and the ``atexit`` one never clash.
 
 The modules (see also the README's developer section):
 
-- ``api``: the scripting API: ``deform_object``, ``bind``, ``unbind``, ``reset``, ``apply``;
+- ``api``: the scripting API: ``deform_object``, ``bind``, ``unbind``, ``reset``, ``apply``,
+  ``apply_as_shape_key``;
+- ``shape_keys``: the output as a "Laplace" shape key, for meshes with shape keys;
+- ``distortion``: the per-vertex distortion attributes, and showing them;
 - ``lifecycle``: what those do to a bound object, and the live solve;
 - ``stored``: every key written into a ``.blend``, and ``read``, its one check;
 - ``session``: the factored bindings of this session (what cannot be stored);

@@ -27,7 +27,15 @@ from .errors import DeformError
 from .options import deform_options
 from .roles import constraints_from_roles, mirrored_constraints
 
-__all__ = ["DeformError", "apply", "bind", "deform_object", "reset", "unbind"]
+__all__ = [
+    "DeformError",
+    "apply",
+    "apply_as_shape_key",
+    "bind",
+    "deform_object",
+    "reset",
+    "unbind",
+]
 
 
 def bind(obj, progress=None):
@@ -88,6 +96,16 @@ def apply(obj):
     lifecycle.apply(obj)
 
 
+def apply_as_shape_key(obj, name="Laplace Edit"):
+    """Keep the current shape as a shape key `name` and drop the binding; returns its name.
+
+    The rest shape stays (as the Basis; a mesh without keys gets one), and the
+    key, relative to it, shows the edit at its value. Blender adds a suffix to
+    a name already taken.
+    """
+    return lifecycle.apply_as_shape_key(obj, name)
+
+
 def deform_object(
     obj,
     anchors="fixed",
@@ -110,7 +128,9 @@ def deform_object(
 
     Parameters
     ----------
-    obj : bpy.types.Object, a mesh in Object Mode without shape keys
+    obj : bpy.types.Object, a mesh in Object Mode; with shape keys (or its
+        ``output`` setting "SHAPE_KEY") the result goes into its "Laplace" shape
+        key, from the Basis as the rest shape (``shape_keys``)
     anchors : str, vertex group that stays at rest
     handles : dict {vertex group name: 4×4 matrix}; each group's rest positions
         are transformed by its matrix (``mathutils.Matrix`` or nested sequences,

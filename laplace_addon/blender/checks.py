@@ -5,7 +5,7 @@ Each raises ``DeformError`` with a message for the user; nothing has been writte
 
 import numpy as np
 
-from . import mesh_io
+from . import mesh_io, shape_keys
 from .errors import DeformError
 from .roles import ROLE_ANCHOR, vertex_roles
 
@@ -21,11 +21,10 @@ def check_writable(obj):
             f"'{obj.name}' is in Edit Mode, where Blender discards written positions on "
             "leaving it: switch to Object Mode first"
         )
-    if obj.data.shape_keys is not None:
-        raise DeformError(
-            f"'{obj.name}' has shape keys, which override the positions Laplace writes: "
-            "apply or remove them first"
-        )
+    try:
+        shape_keys.check_reference(obj)
+    except ValueError as error:
+        raise DeformError(str(error)) from None
     if len(obj.data.vertices) == 0:
         raise DeformError(f"'{obj.name}' has no vertices")
 

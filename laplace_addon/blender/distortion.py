@@ -22,6 +22,7 @@ import numpy as np
 
 from ..core.distortion import vertex_distortion
 from . import mesh_io
+from .shape_keys import setting
 
 VALUE_ATTRIBUTE = "laplace_distortion"
 COLOR_ATTRIBUTE = "laplace_distortion_color"
@@ -51,7 +52,7 @@ def write(obj, rest, positions, triangles):
     Returns the (n,) values, or None when the setting is off (the attributes are
     then removed if a previous write left them).
     """
-    kind = obj.laplace_deform.distortion
+    kind = setting(obj, "distortion", "none")
     mesh = obj.data
     if kind == "none":
         for name in (VALUE_ATTRIBUTE, COLOR_ATTRIBUTE):

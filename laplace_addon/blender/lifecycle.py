@@ -18,7 +18,7 @@ import mathutils
 import numpy as np
 
 from ..core.symmetry import find_mirror
-from . import distortion, mesh_io, preferences, session, stored
+from . import distortion, mesh_io, preferences, session, shape_keys, stored
 from .checks import check_writable, selection_roles, triangles_of
 from .errors import DeformError
 from .guard import handlers_paused
@@ -160,7 +160,7 @@ def bind(obj, progress=None):
     # Without a stored rest the mesh shows its rest shape; with one (bound, or
     # deformed once by Deform) it may show another.
     rest_stored = stored.has_rest(obj)
-    shown = mesh_io.read_positions(obj.data) if rest_stored else None
+    shown = shape_keys.shown_positions(obj) if rest_stored else None
     current_poses, reference_poses = [], []
     for handle in settings.handles:
         current = local_matrix(obj, handle.empty)
@@ -390,20 +390,43 @@ def unbind(obj):
             stored.write_shape(obj, rest)
             if obj.laplace_deform.distortion != "none":
                 distortion.write(obj, rest, rest, mesh_io.loop_triangles(obj.data))
+            shape_keys.remove(obj)  # a shape-key output: the Basis is the rest shape
         _forget(obj)
     return warning
 
 
 def apply(obj):
-    """Keep the current shape as the new rest and drop the binding."""
+    """Keep the current shape as the new rest and drop the binding.
+
+    With a shape-key output, the Laplace key's displacement goes into every
+    other key and the key is removed (``shape_keys.apply_into_basis``).
+    """
     check_writable(obj)
-    settings = obj.laplace_deform
     with handlers_paused():
-        _forget(obj)
-        for handle in settings.handles:
-            if handle.empty is not None:
-                # The Empties' current pose now corresponds to the (new) rest shape.
-                record_reference(obj, handle)
+        shape_keys.apply_into_basis(obj)
+        _forget_keeping_pose(obj)
+
+
+def apply_as_shape_key(obj, name):
+    """Keep the current shape as the shape key `name` and drop the binding; returns its name.
+
+    The rest shape (the Basis) stays; the key, at its value, shows the edit.
+    """
+    check_writable(obj)
+    current = shape_keys.shown_positions(obj)
+    rest = stored.rest_positions(obj)
+    with handlers_paused():
+        kept = shape_keys.keep_as_shape_key(obj, name, rest, current)
+        _forget_keeping_pose(obj)
+    return kept
+
+
+def _forget_keeping_pose(obj):
+    _forget(obj)
+    for handle in obj.laplace_deform.handles:
+        if handle.empty is not None:
+            # The Empties' current pose now corresponds to the shape shown.
+            record_reference(obj, handle)
 
 
 def _forget(obj):

@@ -215,6 +215,21 @@ class LAPLACE_OT_apply(_ObjectOperator, bpy.types.Operator):
         return f"Applied: the current shape of '{obj.name}' is its new rest shape"
 
 
+class LAPLACE_OT_apply_as_shape_key(_ObjectOperator, bpy.types.Operator):
+    """Keep the current shape as a new shape key over the rest shape and drop the binding"""
+
+    bl_idname = "laplace.apply_as_shape_key"
+    bl_label = "Apply as Shape Key"
+
+    name: bpy.props.StringProperty(
+        name="Name", description="Name of the new shape key", default="Laplace Edit"
+    )
+
+    def run(self, _context, obj):
+        name = api.apply_as_shape_key(obj, self.name)
+        return f"Kept the shape of '{obj.name}' as the shape key '{name}'"
+
+
 class LAPLACE_OT_show_distortion(_ObjectOperator, bpy.types.Operator):
     """Colour the 3D Views by the distortion of the latest solve, or back as they were"""
 
@@ -239,5 +254,6 @@ CLASSES = (
     LAPLACE_OT_deform,
     LAPLACE_OT_reset,
     LAPLACE_OT_apply,
+    LAPLACE_OT_apply_as_shape_key,
     LAPLACE_OT_show_distortion,
 )

@@ -123,6 +123,10 @@ class LAPLACE_PT_deform(bpy.types.Panel):
         column.prop(settings, "constraints")
         if settings.constraints == "soft":
             column.prop(settings, "soft_weight")
+        output_row = column.row()
+        # With shape keys the output is the Laplace key whatever is chosen.
+        output_row.active = obj.data.shape_keys is None
+        output_row.prop(settings, "output")
         column.prop(settings, "distortion")
         if settings.distortion != "none" or distortion.shown(obj):
             shown = distortion.shown(obj)
@@ -145,6 +149,7 @@ class LAPLACE_PT_deform(bpy.types.Panel):
         row = layout.row(align=True)
         row.operator("laplace.reset", icon="LOOP_BACK")
         row.operator("laplace.apply", icon="CHECKMARK")
+        layout.operator("laplace.apply_as_shape_key", icon="SHAPEKEY_DATA")
 
         _draw_state(layout, context, obj)
 

@@ -4,7 +4,7 @@ The names are the public scripting surface (``anchor_group``, ``roi_group``,
 ``handles`` with ``vertex_group`` and ``empty``, ``method``, ``weights``,
 ``constraints``, ``soft_weight``, ``iterations``, ``tolerance``,
 ``keep_negative_weights``, ``symmetry``, ``symmetry_axis``, ``symmetry_tolerance``,
-``distortion``, ``live``). The rest is state written by the
+``output``, ``distortion``, ``live``). The rest is state written by the
 operators: whether the object is bound, each handle's reference transform, and
 the numbers the panel shows.
 
@@ -158,6 +158,24 @@ class LaplaceDeformSettings(bpy.types.PropertyGroup):
         min=1e-9,
         max=0.1,
         precision=6,
+    )
+    output: bpy.props.EnumProperty(
+        name="Output",
+        description="Where the deformed shape is written",
+        items=[
+            (
+                "MESH",
+                "Mesh",
+                "The vertex positions; a mesh with shape keys writes its 'Laplace' shape key",
+            ),
+            (
+                "SHAPE_KEY",
+                "Shape Key",
+                "A shape key 'Laplace' relative to the Basis (the rest shape), made at value 1: "
+                "other keys blend on top, and keying its value animates the edit's strength",
+            ),
+        ],
+        default="MESH",
     )
     distortion: bpy.props.EnumProperty(
         name="Distortion",

@@ -9,7 +9,10 @@ On the mesh (``obj.data``), written by Bind, Deform and every live solve:
     _laplace_written_shape   ID property, str: ``mesh_io.positions_signature`` of the
                              positions Laplace last wrote; any other change to them
                              (Edit Mode, Apply Scale, Set Origin) would be lost by the
-                             next write from the rest shape
+                             next write from the rest shape; for a mesh with shape keys,
+                             of the "Laplace" shape key Laplace writes instead
+    _laplace_made_shape_keys ID property, bool: Laplace made the mesh's shape keys
+                             (``shape_keys``), so Unbind and Apply remove them again
 
 On the object, in ``obj.laplace_deform`` (``properties``): ``is_bound``, and for each
 handle ``bind_matrix`` (the Empty's pose that stands for the rest shape) and
@@ -27,7 +30,7 @@ import dataclasses
 
 import numpy as np
 
-from . import mesh_io
+from . import mesh_io, shape_keys
 from .errors import DeformError
 from .guard import handlers_paused
 from .roles import handle_count
@@ -82,7 +85,7 @@ def rest_positions(obj):
     mesh = obj.data
     rest = mesh_io.read_point_vectors(mesh, REST_ATTRIBUTE)
     if rest is None:
-        return mesh_io.read_positions(mesh)
+        return shape_keys.reference_positions(obj)
     if mesh.get(REST_TOPOLOGY_KEY) != mesh_io.topology_signature(mesh):
         raise DeformError(
             f"the vertices or faces of '{obj.name}' changed since its rest shape was stored: "
@@ -100,7 +103,8 @@ def check_unedited(obj):
     """
     mesh = obj.data
     written = mesh.get(WRITTEN_SHAPE_KEY)
-    if written is not None and written != mesh_io.positions_signature(mesh_io.read_positions(mesh)):
+    shown = shape_keys.shown_positions(obj) if written is not None else None
+    if written is not None and written != mesh_io.positions_signature(shown):
         raise DeformError(
             f"the vertex positions of '{obj.name}' were changed outside Laplace since it last "
             "wrote them (Edit Mode, Apply Scale, Set Origin…): undo that, or Apply (keep the "
@@ -127,10 +131,15 @@ def check_finite(obj, positions):
 
 
 def write_shape(obj, positions):
-    """Write (n, 3) solved positions to `obj` and sign them; non-finite ones are refused."""
+    """Write (n, 3) solved positions to `obj` and sign them; non-finite ones are refused.
+
+    They go into the vertex positions, or the "Laplace" shape key (``shape_keys``).
+    """
     check_finite(obj, positions)
     with handlers_paused():
-        written = mesh_io.write_positions(obj.data, positions)
+        # A Basis made now is made from the rest shape, not from a shape shown.
+        rest = mesh_io.read_point_vectors(obj.data, REST_ATTRIBUTE)
+        written = shape_keys.write(obj, positions, rest)
         obj.data[WRITTEN_SHAPE_KEY] = mesh_io.positions_signature(written)
 
 

@@ -1,12 +1,17 @@
 """A stand-in for ``UILayout`` that records what a panel's draw code asks for."""
 
+import itertools
+
+_serial = itertools.count()
+
 
 class RecordingLayout:
     """Stands in for ``UILayout``: records what the draw code asks for.
 
     Each call is recorded as (kind, args, kwargs); ``prop`` and ``prop_search``
     also record, as kwargs["split"], whether their layout (or a parent) splits
-    the label off to the left (``use_property_split``), as ``UILayout`` does.
+    the label off to the left (``use_property_split``), as ``UILayout`` does;
+    ``operator`` records kwargs["layout"], a number naming the layout it is in.
     """
 
     def __init__(self, calls, use_property_split=False, active=True):
@@ -14,6 +19,7 @@ class RecordingLayout:
         self.active = active
         self.use_property_split = use_property_split
         self.use_property_decorate = True
+        self.serial = next(_serial)
 
     def _record(self, kind, *args, **kwargs):
         self.calls.append((kind, args, kwargs))
@@ -45,7 +51,7 @@ class RecordingLayout:
         )
 
     def operator(self, identifier, **kwargs):
-        return self._record("operator", identifier, **kwargs)
+        return self._record("operator", identifier, layout=self.serial, **kwargs)
 
     def label(self, **kwargs):
         return self._record("label", **kwargs)

@@ -91,18 +91,21 @@ def test_a_live_solve_the_engine_refuses_writes_nothing_and_says_why(bound_moved
     np.testing.assert_array_equal(positions(obj), before)
 
 
-def test_shape_keys_are_refused(strip):
+def test_a_laplace_shape_key_that_became_the_basis_is_refused(strip):
+    # Shape keys are supported (test_blender_shape_keys); a "Laplace" key left as the
+    # reference key (its Basis deleted) cannot hold an edit relative to itself.
     obj, _ = strip
-    obj.shape_key_add(name="Basis")
+    obj.shape_key_add(name="Laplace")
     before = positions(obj)
 
-    with pytest.raises(RuntimeError, match=r"Error: 'Strip' has shape keys.*apply or remove them"):
+    with pytest.raises(RuntimeError, match=r"Error: the shape key 'Laplace' of 'Strip' is its ref"):
         bpy.ops.laplace.bind()
-    with pytest.raises(ValueError, match="'Strip' has shape keys"):
+    with pytest.raises(ValueError, match="is its reference key"):
         laplace_addon.deform_object(obj, "fixed", {"tip": Matrix.Translation((0, 0, 1))})
 
     np.testing.assert_array_equal(positions(obj), before)
     assert not obj.laplace_deform.is_bound
+    assert [key.name for key in obj.data.shape_keys.key_blocks] == ["Laplace"]
 
 
 def test_topology_change_since_bind_stops_live_and_operators(bound_moved):

@@ -1,5 +1,7 @@
 """The sidebar panel as the user reads it: current status, figures of the binding shown."""
 
+import collections
+
 import bpy
 
 from laplace_addon.blender import handlers, scheduler
@@ -135,6 +137,9 @@ def draw_everything(context):
 
 
 def assert_nothing_cut_off(calls):
+    buttons_per_layout = collections.Counter(
+        kwargs["layout"] for kind, _, kwargs in calls if kind == "operator"
+    )
     for kind, args, kwargs in calls:
         if kind == "label":
             assert len(kwargs["text"]) <= ROW_CHARACTERS, kwargs["text"]
@@ -143,7 +148,9 @@ def assert_nothing_cut_off(calls):
             limit = SPLIT_LABEL_CHARACTERS if kwargs["split"] else ROW_CHARACTERS
             assert len(text) <= limit, (text, kwargs["split"])
         elif kind == "operator":
-            assert len(shown_text(kind, args, kwargs)) <= BUTTON_CHARACTERS, args[0]
+            alone = buttons_per_layout[kwargs["layout"]] == 1
+            limit = ROW_CHARACTERS if alone else BUTTON_CHARACTERS
+            assert len(shown_text(kind, args, kwargs)) <= limit, args[0]
 
 
 def test_nothing_is_cut_off_at_the_default_sidebar_width(bound_strip):
