@@ -1,6 +1,18 @@
 """Build the sample scenes: ready-to-play ``.blend`` files from meshes Blender ships.
 
-    python -m samples.build_scenes [--out out/samples] [--only twist_bar ...]
+    blender -b --python samples/build_scenes.py -- [--out out/samples] [--only twist_bar ...]
+    python -m samples.build_scenes [--out out/samples] [--only twist_bar ...]   # bpy module
+
+A ``.blend`` opens in the Blender that wrote it and later ones, never in an
+earlier one: built by the ``bpy`` module of the test venv (5.0), the files do
+not open in Blender 4.2 or 4.3. Built inside your own Blender, they do; with
+the extension installed and enabled there, that Blender's copy binds them
+(with its CHOLMOD wheel), else the checkout's add-on is registered for the run.
+Each scene starts from an empty file (``read_homefile(use_empty=True,
+use_factory_startup=True)``): ``read_factory_settings`` would also reset the
+preferences, disabling the installed extension for the rest of the session
+(Blender then deletes its wheels until the next start, and binds with the
+checkout's add-on and SuperLU).
 
 Each scene has a mesh with vertex groups ``anchors`` and ``handle``, the handle
 bound to an Empty (Live on), a camera and Workbench render settings. Open one
@@ -21,6 +33,15 @@ Each Empty also stores its sample motion (custom property
 import argparse
 import sys
 from pathlib import Path
+
+if __name__ == "__main__" and not __package__:
+    # Run by path (blender -b --python samples/build_scenes.py): run it as the
+    # module of the checkout it is in, whose packages then import as usual.
+    import runpy
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    runpy.run_module("samples.build_scenes", run_name="__main__", alter_sys=True)
+    raise SystemExit(0)
 
 import bpy
 import numpy as np
@@ -69,8 +90,9 @@ SCENES = {"suzanne_face": suzanne_face, "twist_bar": twist_bar, "bumpy_plane": b
 
 
 def build(name, out):
-    """Build scene `name` in a fresh session and save it as ``out/name.blend``."""
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    """Build scene `name` in a fresh empty file and save it as ``out/name.blend``."""
+    # Not read_factory_settings: see the module docstring.
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     obj, anchors, handle, (location, target, ortho_scale) = SCENES[name]()
     scene = bpy.context.scene
     render.workbench(scene, 640, 480)
@@ -84,7 +106,9 @@ def build(name, out):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(prog="python -m samples.build_scenes")
+    if argv is None:  # inside Blender the script's own arguments come after "--"
+        argv = sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else sys.argv[1:]
+    parser = argparse.ArgumentParser(prog="samples/build_scenes.py")
     parser.add_argument("--out", type=Path, default=Path("out/samples"), help="output folder")
     parser.add_argument("--only", nargs="+", choices=sorted(SCENES), help="build only these")
     arguments = parser.parse_args(argv)

@@ -109,9 +109,12 @@ _registered = False
 
 
 def _register_addon():
-    """Register the add-on once per session (as enabling the extension in Blender does)."""
+    """Register the add-on once per session (as enabling the extension in Blender does).
+
+    Not when Blender has the installed extension enabled: its own copy serves.
+    """
     global _registered
-    if not _registered:
+    if not _registered and not hasattr(bpy.types.Object, "laplace_deform"):
         import laplace_addon
 
         laplace_addon.register()

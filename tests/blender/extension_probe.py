@@ -6,7 +6,10 @@ Once bpy and numpy (which Blender provides) are loaded, the test environment's
 site-packages leave ``sys.path``, so scipy, cholespy and ``laplace_addon`` can
 only come from the installed extension. Prints one line ``RESULT {json}``.
 With ``--exit-enabled`` it stops after the first deform and exits with the
-add-on still enabled, as a script run in ``blender -b`` does.
+add-on still enabled, as a script run in ``blender -b`` does. With
+``--build-samples CHECKOUT OUT`` it then runs the checkout's
+``samples/build_scenes.py`` by path, as ``blender -b --python`` does, for the
+twist bar, and reports who bound it and whether the extension survived.
 """
 
 import importlib
@@ -80,6 +83,11 @@ def main():
     if "--exit-enabled" in sys.argv:
         print("RESULT " + json.dumps(report))
         return
+    if "--build-samples" in sys.argv:
+        checkout, out = sys.argv[sys.argv.index("--build-samples") + 1 :][:2]
+        build_samples(report, checkout, out, session)
+        print("RESULT " + json.dumps(report))
+        return
 
     # The operators and the live handler of the installed add-on, with its preferences.
     bpy.context.preferences.addons[PACKAGE].preferences.backend = "superlu"
@@ -113,6 +121,25 @@ def main():
         ),
     }
     print("RESULT " + json.dumps(report))
+
+
+def build_samples(report, checkout, out, session):
+    import runpy
+
+    script = os.path.join(checkout, "samples", "build_scenes.py")
+    sys.argv = [script, "--", "--out", out, "--only", "twist_bar"]
+    try:
+        runpy.run_path(script, run_name="__main__")
+    except SystemExit as done:
+        report["samples_exit"] = done.code
+    bar = bpy.data.objects["Bar"]
+    binding = session.lookup_any(bar)  # the installed extension's session, not the checkout's
+    report["samples"] = {
+        "enabled": PACKAGE in [addon.module for addon in bpy.context.preferences.addons],
+        "bound_by_extension": binding is not None,
+        "backend": None if binding is None else binding.deformer.stats.backend,
+        "saved": os.path.exists(os.path.join(out, "twist_bar.blend")),
+    }
 
 
 main()

@@ -94,6 +94,22 @@ def test_installed_extension_is_enabled_uses_its_wheels_and_deforms(built_zip, t
     }
 
 
+def test_the_samples_build_inside_blender_with_the_installed_extension(built_zip, tmp_path):
+    # As `blender -b --python samples/build_scenes.py -- --out DIR` in the user's Blender:
+    # a fresh empty file per scene keeps the extension enabled (read_factory_settings
+    # would disable it and bind with the checkout's add-on), and its CHOLMOD binds.
+    out = tmp_path / "samples"
+    report, result, _ = run_probe(built_zip, tmp_path, "--build-samples", ROOT, out)
+    assert report["samples_exit"] == 0
+    assert report["samples"] == {
+        "enabled": True,
+        "bound_by_extension": True,
+        "backend": "cholmod",
+        "saved": True,
+    }
+    assert "subclassing" not in result.stdout + result.stderr
+
+
 def test_exiting_with_the_extension_enabled_prints_no_error(built_zip, tmp_path):
     # The bpy module unregisters enabled extensions at exit, and so does the add-on's
     # own atexit hook: whichever comes second must find nothing left to undo.
