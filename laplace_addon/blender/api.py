@@ -21,13 +21,22 @@ import numpy as np
 
 from ..core import LaplacianDeformer
 from ..core.affine import transformed
-from . import lifecycle, stored
+from ..core.symmetry import DEFAULT_TOLERANCE, mirrored_transforms, symmetrized_keeping
+from . import distortion, lifecycle, session, stored
 from .checks import as_matrix, check_writable, selection_roles, triangles_of
 from .errors import DeformError
 from .options import deform_options
-from .roles import constraints_from_roles
+from .roles import constraints_from_roles, mirrored_constraints
 
-__all__ = ["DeformError", "apply", "bind", "deform_object", "reset", "unbind"]
+__all__ = [
+    "DeformError",
+    "apply",
+    "apply_as_shape_key",
+    "bind",
+    "deform_object",
+    "reset",
+    "unbind",
+]
 
 
 def bind(obj, progress=None):
@@ -42,8 +51,10 @@ def bind(obj, progress=None):
     -------
     dict: object, unknowns, handles (count), overlap (anchor vertices that a
     handle took over), method, backend, lse_solver ("" unless ``lse``),
-    bind_seconds, and status: "" or why the Empties' current poses did not
-    solve (bound all the same; the mesh then shows its rest shape).
+    bind_seconds, symmetry (the mirror axis, "" when off), mirror_gap (the
+    largest gap of the mirror match, a fraction of the bounding-box diagonal),
+    and status: "" or why the Empties' current poses did not solve (bound all
+    the same; the mesh then shows its rest shape).
     """
     binding = lifecycle.bind(obj, progress)
     stats = binding.deformer.stats
@@ -57,6 +68,8 @@ def bind(obj, progress=None):
         "backend": stats.backend,
         "lse_solver": stats.lse_solver,
         "bind_seconds": stats.bind_seconds,
+        "symmetry": settings.symmetry_axis if settings.symmetry else "",
+        "mirror_gap": settings.mirror_gap,
         "status": settings.status,
     }
 
@@ -84,6 +97,16 @@ def apply(obj):
     lifecycle.apply(obj)
 
 
+def apply_as_shape_key(obj, name="Laplace Edit"):
+    """Keep the current shape as a shape key `name` and drop the binding; returns its name.
+
+    The rest shape stays (as the Basis; a mesh without keys gets one), and the
+    key, relative to it, shows the edit at its value. Blender adds a suffix to
+    a name already taken.
+    """
+    return lifecycle.apply_as_shape_key(obj, name)
+
+
 def deform_object(
     obj,
     anchors="fixed",
@@ -99,12 +122,16 @@ def deform_object(
     keep_negative_weights=False,
     backend=None,
     lse_solver=None,
+    symmetry=None,
+    symmetry_tolerance=DEFAULT_TOLERANCE,
 ):
     """Deform mesh object `obj` from its rest shape and write the result.
 
     Parameters
     ----------
-    obj : bpy.types.Object, a mesh in Object Mode without shape keys
+    obj : bpy.types.Object, a mesh in Object Mode; with shape keys (or its
+        ``output`` setting "SHAPE_KEY") the result goes into its "Laplace" shape
+        key, from the Basis as the rest shape (``shape_keys``)
     anchors : str, vertex group that stays at rest
     handles : dict {vertex group name: 4×4 matrix}; each group's rest positions
         are transformed by its matrix (``mathutils.Matrix`` or nested sequences,
@@ -119,6 +146,10 @@ def deform_object(
     backend : "auto" | "cholmod" | "superlu", or None for the add-on preferences
     lse_solver : "auto" | "direct" | "iterative" (``lse`` only), or None for the
         add-on preferences
+    symmetry : None, or "X" | "Y" | "Z" for a mesh symmetric across that local
+        axis: each handle's mirror image moves by the mirrored matrix S M S
+    symmetry_tolerance : the largest accepted gap of the mirror match, a
+        fraction of the bounding-box diagonal
 
     The first call stores the current shape as the rest shape (a hidden point
     attribute); later calls start from it, so the same arguments give the same
@@ -129,7 +160,7 @@ def deform_object(
     dict: object, vertices, triangles, anchors, overlap (anchor vertices that a
     handle took over), handles {name: vertex count}, method, backend,
     lse_solver ("" unless ``lse``), bind_seconds, solve_seconds, iterations,
-    max_residual, energy, and the engine's full ``stats``.
+    max_residual, energy, mirror_gap (0 without symmetry), and the engine's full ``stats``.
 
     Raises
     ------
@@ -151,6 +182,13 @@ def deform_object(
     rest = stored.rest_positions(obj)
     roles, overlap = selection_roles(obj, anchors, names, roi)
     layout = constraints_from_roles(roles)
+    symmetry_setting = None if symmetry is None else (symmetry, symmetry_tolerance)
+    mirror = lifecycle.find_symmetry(obj, rest, symmetry_setting)
+    if mirror is not None:
+        layout = mirrored_constraints(layout, mirror, len(names))
+        matrices = np.concatenate([matrices, mirrored_transforms(mirror, matrices)])
+        # A last handle whose mirror image it holds itself adds no group.
+        matrices = matrices[: int(layout.handle_ids.max()) + 1]
     triangles = triangles_of(obj)
     start = time.perf_counter()
     try:
@@ -172,6 +210,9 @@ def deform_object(
             rest[layout.handles], layout.handle_ids, np.asarray(matrices, dtype=np.float64)
         )
         positions = deformer.deform(targets, warm_start=False)
+        if mirror is not None:
+            kept = session.kept_vertices(layout, len(positions))
+            positions = symmetrized_keeping(mirror, positions, kept)
     except ValueError as error:
         raise DeformError(f"cannot deform '{obj.name}': {error}") from error
     total_seconds = time.perf_counter() - start
@@ -179,6 +220,7 @@ def deform_object(
     if not stored.has_rest(obj):
         stored.store_rest(obj, rest)
     stored.write_shape(obj, positions)
+    distortion.write(obj, rest, positions, triangles)
     stats = deformer.stats
     return {
         "object": obj.name,
@@ -199,5 +241,6 @@ def deform_object(
         "iterations": stats.iterations,
         "max_residual": stats.max_residual,
         "energy": stats.energy,
+        "mirror_gap": 0.0 if mirror is None else lifecycle.relative_gap(mirror, rest),
         "stats": stats.as_dict(),
     }

@@ -13,10 +13,12 @@ The scripting API (``api``) exposes them; the operators call that and turn
 scheduler and put a failure in ``settings.status``. None needs an operator context.
 """
 
+import bpy
 import mathutils
 import numpy as np
 
-from . import mesh_io, preferences, session, stored
+from ..core.symmetry import find_mirror
+from . import distortion, mesh_io, preferences, session, shape_keys, stored
 from .checks import check_writable, selection_roles, triangles_of
 from .errors import DeformError
 from .guard import handlers_paused
@@ -42,13 +44,47 @@ def options_for(obj):
         raise DeformError(f"the solver settings of '{obj.name}': {error}") from None
 
 
+def symmetry_of(settings):
+    """(axis name, tolerance) of an object's symmetry setting, or None when it is off."""
+    return (settings.symmetry_axis, settings.symmetry_tolerance) if settings.symmetry else None
+
+
+def find_symmetry(obj, rest, symmetry):
+    """The ``core.symmetry.Mirror`` of `obj`'s (n, 3) `rest` for `symmetry`, or None.
+
+    `symmetry` is None or (axis name, tolerance), as ``symmetry_of`` gives.
+    Raises ``DeformError`` naming the axis when the rest shape is not symmetric
+    across it within the tolerance.
+    """
+    if symmetry is None:
+        return None
+    axis, tolerance = symmetry
+    try:
+        return find_mirror(rest, axis, tolerance)
+    except ValueError as error:
+        raise DeformError(
+            f"'{obj.name}' cannot be mirrored across its local {axis}: {error}"
+        ) from None
+
+
+def relative_gap(mirror, rest):
+    """The mirror's largest gap as a fraction of the (n, 3) rest shape's bounding-box diagonal."""
+    diagonal = float(np.linalg.norm(np.ptp(rest, axis=0))) or 1.0
+    return mirror.largest_gap / diagonal
+
+
+def fits(binding, obj):
+    """Whether `binding` is what `obj`'s solver options and symmetry setting build now."""
+    return binding.fits(options_for(obj)) and binding.symmetry == symmetry_of(obj.laplace_deform)
+
+
 def options_changed(obj):
     """True when `obj` has a binding built with options its settings no longer ask for."""
     binding = session.lookup_any(obj)
     if binding is None:
         return False
     try:
-        return not binding.fits(options_for(obj))
+        return not fits(binding, obj)
     except DeformError:
         return True
 
@@ -71,6 +107,26 @@ def current_topology(obj):
             stored.check_unedited(obj)
         session.trust_topology(mesh.name, counts, signature)
     return signature
+
+
+def set_status(obj, message):
+    """Show `message` ("" for none) as `obj`'s panel status, and redraw the sidebars.
+
+    Written only on change (a property write triggers another depsgraph update).
+    A write from a handler or the message bus sends no notifier, so the 3D
+    Views are tagged for redraw: otherwise a cleared status stays on screen
+    until something else redraws the sidebar.
+    """
+    settings = obj.laplace_deform
+    if settings.status == message:
+        return
+    with handlers_paused():
+        settings.status = message
+    window_manager = bpy.context.window_manager
+    for window in window_manager.windows if window_manager is not None else ():
+        for area in window.screen.areas:
+            if area.type == "VIEW_3D":
+                area.tag_redraw()
 
 
 def _record_stats(settings, binding, bind_seconds=None):
@@ -104,7 +160,7 @@ def bind(obj, progress=None):
     # Without a stored rest the mesh shows its rest shape; with one (bound, or
     # deformed once by Deform) it may show another.
     rest_stored = stored.has_rest(obj)
-    shown = mesh_io.read_positions(obj.data) if rest_stored else None
+    shown = shape_keys.shown_positions(obj) if rest_stored else None
     current_poses, reference_poses = [], []
     for handle in settings.handles:
         current = local_matrix(obj, handle.empty)
@@ -126,12 +182,20 @@ def bind(obj, progress=None):
     )
     triangles = triangles_of(obj)
     options = options_for(obj)
+    mirror = find_symmetry(obj, rest, symmetry_of(settings))
     report(0.3)
     topology = mesh_io.topology_signature(obj.data)
     session.trust_topology(obj.data.name, mesh_io.element_counts(obj.data), topology)
     try:
         binding = session.Binding.build(
-            rest, triangles, roles, topology, len(settings.handles), options
+            rest,
+            triangles,
+            roles,
+            topology,
+            len(settings.handles),
+            options,
+            mirror,
+            symmetry_of(settings),
         )
     except ValueError as error:
         raise DeformError(f"cannot bind '{obj.name}': {error}") from error
@@ -145,9 +209,11 @@ def bind(obj, progress=None):
             stored.set_reference(handle, pose)
             stored.record_bound(handle)
         stored.write_shape(obj, rest)
+        distortion.write(obj, rest, rest, triangles)
         session.store(obj, binding)
         settings.is_bound = True
         settings.overlap_count = overlap
+        settings.mirror_gap = relative_gap(mirror, rest) if mirror is not None else 0.0
         settings.bind_seconds = binding.deformer.stats.bind_seconds
         settings.solve_seconds = 0.0
         settings.last_iterations = 0
@@ -161,8 +227,7 @@ def bind(obj, progress=None):
         try:
             solve_live(obj)
         except DeformError as error:  # bound all the same: the status says why it shows rest
-            with handlers_paused():
-                settings.status = str(error)
+            set_status(obj, str(error))
     report(1.0)
     return binding
 
@@ -193,6 +258,8 @@ def rebind_from_file(obj):
             saved.topology,
             saved.handle_count,
             options,
+            find_symmetry(obj, saved.rest, symmetry_of(settings)),
+            symmetry_of(settings),
         )
     except ValueError as error:
         raise DeformError(f"cannot rebind '{obj.name}': {error}") from error
@@ -212,11 +279,7 @@ def current_binding(obj):
     binding = session.lookup_any(obj)
     # A rebuild verifies the topology and positions itself, so they are checked here
     # only to keep a binding: checking first would read and sign the positions twice.
-    if (
-        binding is None
-        or not binding.fits(options_for(obj))
-        or binding.topology != current_topology(obj)
-    ):
+    if binding is None or not fits(binding, obj) or binding.topology != current_topology(obj):
         binding = rebind_from_file(obj)
     if binding.handle_count != len(obj.laplace_deform.handles):
         raise DeformError(f"the handles of '{obj.name}' changed since it was bound: Bind again")
@@ -231,7 +294,7 @@ def _live_state(obj, depsgraph):
     check_bound_handles(obj)
     deltas, local_matrices = handle_deltas(obj, depsgraph)
     cached = session.lookup_any(obj)
-    if cached is not None and not cached.fits(options_for(obj)):
+    if cached is not None and not fits(cached, obj):
         return deltas, local_matrices, True  # a solver setting changed: show its result now
     due = not all(
         stored.is_recorded(handle.solved_matrix)
@@ -262,9 +325,7 @@ def solve_live(obj, depsgraph=None, force=False, warm_start=None):
     settings = obj.laplace_deform
     deltas, local_matrices, due = _live_state(obj, depsgraph)
     if not due and not force:
-        if settings.status:  # the object is solvable again and its shape current
-            with handlers_paused():
-                settings.status = ""
+        set_status(obj, "")  # the object is solvable again and its shape current
         return False
     binding = current_binding(obj)
     if warm_start is None:
@@ -280,11 +341,11 @@ def solve_live(obj, depsgraph=None, force=False, warm_start=None):
             raise DeformError(f"cannot solve '{obj.name}': {error}") from error
     stored.write_shape(obj, positions)
     with handlers_paused():
+        distortion.write(obj, binding.deformer.rest, positions, binding.deformer.triangles)
         for handle, current in zip(settings.handles, local_matrices, strict=True):
             stored.set_solved(handle, current)
         _record_stats(settings, binding)
-        if settings.status:
-            settings.status = ""
+    set_status(obj, "")
     return True
 
 
@@ -298,12 +359,14 @@ def reset(obj):
     world = np.array(obj.matrix_world)
     with handlers_paused():
         stored.write_shape(obj, rest)
+        if settings.distortion != "none":
+            distortion.write(obj, rest, rest, mesh_io.loop_triangles(obj.data))
         for handle in settings.handles:
             if handle.empty is not None and stored.is_recorded(handle.bind_matrix):
                 bind_world = world @ stored.pose(handle.bind_matrix)
                 handle.empty.matrix_world = mathutils.Matrix(bind_world.tolist())
                 handle.solved_matrix = handle.bind_matrix
-        settings.status = ""
+    set_status(obj, "")
 
 
 def unbind(obj):
@@ -325,20 +388,45 @@ def unbind(obj):
     with handlers_paused():
         if rest is not None:
             stored.write_shape(obj, rest)
+            if obj.laplace_deform.distortion != "none":
+                distortion.write(obj, rest, rest, mesh_io.loop_triangles(obj.data))
+            shape_keys.remove(obj)  # a shape-key output: the Basis is the rest shape
         _forget(obj)
     return warning
 
 
 def apply(obj):
-    """Keep the current shape as the new rest and drop the binding."""
+    """Keep the current shape as the new rest and drop the binding.
+
+    With a shape-key output, the Laplace key's displacement goes into every
+    other key and the key is removed (``shape_keys.apply_into_basis``).
+    """
     check_writable(obj)
-    settings = obj.laplace_deform
     with handlers_paused():
-        _forget(obj)
-        for handle in settings.handles:
-            if handle.empty is not None:
-                # The Empties' current pose now corresponds to the (new) rest shape.
-                record_reference(obj, handle)
+        shape_keys.apply_into_basis(obj)
+        _forget_keeping_pose(obj)
+
+
+def apply_as_shape_key(obj, name):
+    """Keep the current shape as the shape key `name` and drop the binding; returns its name.
+
+    The rest shape (the Basis) stays; the key, at its value, shows the edit.
+    """
+    check_writable(obj)
+    current = shape_keys.shown_positions(obj)
+    rest = stored.rest_positions(obj)
+    with handlers_paused():
+        kept = shape_keys.keep_as_shape_key(obj, name, rest, current)
+        _forget_keeping_pose(obj)
+    return kept
+
+
+def _forget_keeping_pose(obj):
+    _forget(obj)
+    for handle in obj.laplace_deform.handles:
+        if handle.empty is not None:
+            # The Empties' current pose now corresponds to the shape shown.
+            record_reference(obj, handle)
 
 
 def _forget(obj):
@@ -347,4 +435,9 @@ def _forget(obj):
     settings = obj.laplace_deform
     settings.is_bound = False
     settings.overlap_count = 0
-    settings.status = ""
+    # The figures described the binding: "Not bound" shows none.
+    settings.bind_seconds = 0.0
+    settings.solve_seconds = 0.0
+    settings.last_iterations = 0
+    settings.max_residual = 0.0
+    set_status(obj, "")

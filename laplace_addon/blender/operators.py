@@ -10,7 +10,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix, Vector
 
-from . import api, mesh_io, poses, preferences
+from . import api, distortion, mesh_io, poses, preferences
 from .errors import DeformError
 from .options import setting_values
 
@@ -131,11 +131,17 @@ class LAPLACE_OT_bind(_ObjectOperator, bpy.types.Operator):
             f", {info['overlap']} anchor vertices taken over by handles" if info["overlap"] else ""
         )
         solver = ", ".join(name for name in (info["backend"], info["lse_solver"]) if name)
+        mirrored = (
+            f", mirrored across {info['symmetry']} (largest gap {info['mirror_gap']:.1e} of the "
+            f"diagonal, tolerance {obj.laplace_deform.symmetry_tolerance:g})"
+            if info["symmetry"]
+            else ""
+        )
         if info["status"]:  # bound, but the Empties' current poses did not solve
             self.report({"WARNING"}, info["status"])
         return (
             f"Bound '{obj.name}': {info['unknowns']} unknowns, {info['handles']} handle(s) "
-            f"in {info['bind_seconds']:.3f} s ({solver}){overlap}"
+            f"in {info['bind_seconds']:.3f} s ({solver}){overlap}{mirrored}"
         )
 
 
@@ -171,6 +177,8 @@ class LAPLACE_OT_deform(_ObjectOperator, bpy.types.Operator):
                 for handle, delta in zip(settings.handles, deltas, strict=True)
             },
             roi=settings.roi_group or None,
+            symmetry=settings.symmetry_axis if settings.symmetry else None,
+            symmetry_tolerance=settings.symmetry_tolerance,
             **setting_values(settings),
         )
         settings.bind_seconds = info["bind_seconds"]
@@ -178,6 +186,7 @@ class LAPLACE_OT_deform(_ObjectOperator, bpy.types.Operator):
         settings.last_iterations = info["iterations"]
         settings.max_residual = info["max_residual"]
         settings.overlap_count = info["overlap"]
+        settings.mirror_gap = info["mirror_gap"]
         return (
             f"Deformed '{obj.name}' ({info['method']}): {info['iterations']} iteration(s), "
             f"largest residual {info['max_residual']:.2e}, {info['total_seconds']:.3f} s"
@@ -206,6 +215,37 @@ class LAPLACE_OT_apply(_ObjectOperator, bpy.types.Operator):
         return f"Applied: the current shape of '{obj.name}' is its new rest shape"
 
 
+class LAPLACE_OT_apply_as_shape_key(_ObjectOperator, bpy.types.Operator):
+    """Keep the current shape as a new shape key over the rest shape and drop the binding"""
+
+    bl_idname = "laplace.apply_as_shape_key"
+    bl_label = "Apply as Shape Key"
+
+    name: bpy.props.StringProperty(
+        name="Name", description="Name of the new shape key", default="Laplace Edit"
+    )
+
+    def run(self, _context, obj):
+        name = api.apply_as_shape_key(obj, self.name)
+        return f"Kept the shape of '{obj.name}' as the shape key '{name}'"
+
+
+class LAPLACE_OT_show_distortion(_ObjectOperator, bpy.types.Operator):
+    """Colour the 3D Views by the distortion of the latest solve, or back as they were"""
+
+    bl_idname = "laplace.show_distortion"
+    bl_label = "Show Distortion"
+    # The viewport's shading is not part of the undo history.
+    bl_options = {"REGISTER"}
+
+    def run(self, context, obj):
+        try:
+            now_shown = distortion.toggle_display(obj, context.screen)
+        except ValueError as error:
+            raise DeformError(str(error)) from None
+        return "Showing the distortion" if now_shown else "Viewport colours restored"
+
+
 CLASSES = (
     LAPLACE_OT_add_handle,
     LAPLACE_OT_remove_handle,
@@ -214,4 +254,6 @@ CLASSES = (
     LAPLACE_OT_deform,
     LAPLACE_OT_reset,
     LAPLACE_OT_apply,
+    LAPLACE_OT_apply_as_shape_key,
+    LAPLACE_OT_show_distortion,
 )

@@ -12,6 +12,7 @@ from laplace_addon.blender import handlers, mesh_io, preferences
 from tests.subprocesses import run_python
 
 from .conftest import activate, make_strip, set_up_handles
+from .layouts import RecordingLayout
 
 ROOT = Path(__file__).resolve().parents[2]
 OUR_HANDLERS = {
@@ -130,44 +131,6 @@ def test_enabled_addon_preferences_choose_the_solver(empty_scene):
     assert not hasattr(bpy.types.Object, "laplace_deform")
 
 
-class RecordingLayout:
-    """Stands in for ``UILayout``: records what the draw code asks for."""
-
-    def __init__(self, calls):
-        self.calls = calls
-        self.active = True
-
-    def _record(self, kind, *args, **kwargs):
-        self.calls.append((kind, args, kwargs))
-        return RecordingLayout(self.calls)
-
-    def row(self, **kwargs):
-        return self._record("row", **kwargs)
-
-    def column(self, **kwargs):
-        return self._record("column", **kwargs)
-
-    def box(self):
-        return self._record("box")
-
-    def prop(self, data, name, **kwargs):
-        if not self.active:  # greyed out by the draw code
-            self._record("inactive prop", name)
-        return self._record("prop", data, name, **kwargs)
-
-    def prop_search(self, data, name, search_data, search_name, **kwargs):
-        return self._record("prop_search", data, name, search_data, search_name, **kwargs)
-
-    def operator(self, identifier, **kwargs):
-        return self._record("operator", identifier, **kwargs)
-
-    def label(self, **kwargs):
-        return self._record("label", **kwargs)
-
-    def template_list(self, *args, **kwargs):
-        return self._record("template_list", *args, **kwargs)
-
-
 @pytest.mark.parametrize("bound", [False, True])
 def test_panel_draws_existing_properties_and_operators(addon, bound):
     obj = make_strip()
@@ -203,9 +166,25 @@ def test_panel_draws_existing_properties_and_operators(addon, bound):
     labels = [kwargs.get("text") for kind, _, kwargs in calls if kind == "label"]
     assert "something went wrong" in labels
     changed = "Solver settings changed: they apply at the next update"
-    assert (changed in labels) == bound
+    assert (changed in " ".join(labels)) == bound
     drawn = {args[1] for kind, args, _ in calls if kind in ("prop", "prop_search")}
     assert {"anchor_group", "roi_group", "method", "live", "vertex_group", "empty"} <= drawn
+
+
+def draw_panels(context):
+    """The calls of one draw of the main panel and, when it polls, the ARAP sub-panel."""
+    calls = []
+    for panel_type in (
+        bpy.types.LAPLACE_PT_deform,
+        bpy.types.LAPLACE_PT_arap,
+        bpy.types.LAPLACE_PT_symmetry,
+    ):
+        if panel_type.poll(context):
+            panel = type("PanelStandIn", (), {"layout": RecordingLayout(calls)})()
+            if hasattr(panel_type, "draw_header"):
+                panel_type.draw_header(panel, context)
+            panel_type.draw(panel, context)
+    return calls
 
 
 @pytest.mark.parametrize("method", ["naive", "lse", "arap"])
@@ -213,14 +192,13 @@ def test_panel_shows_the_arap_settings_for_arap_only(addon, method):
     obj = make_strip()
     set_up_handles(obj, method=method)
     activate(obj)
-    calls = []
-    panel = type("PanelStandIn", (), {"layout": RecordingLayout(calls)})()
 
-    bpy.types.LAPLACE_PT_deform.draw(panel, bpy.context)
+    calls = draw_panels(bpy.context)
 
     drawn = {args[1] for kind, args, _ in calls if kind == "prop"}
     arap_settings = {"iterations", "tolerance", "keep_negative_weights"}
     assert drawn & arap_settings == (arap_settings if method == "arap" else set())
+    assert bpy.types.LAPLACE_PT_arap.poll(bpy.context) == (method == "arap")
 
 
 @pytest.mark.parametrize("weights", ["cotangent", "uniform"])
@@ -229,13 +207,12 @@ def test_keep_negative_weights_is_greyed_out_with_uniform_weights(addon, weights
     set_up_handles(obj, method="arap")
     obj.laplace_deform.weights = weights
     activate(obj)
-    calls = []
-    panel = type("PanelStandIn", (), {"layout": RecordingLayout(calls)})()
 
-    bpy.types.LAPLACE_PT_deform.draw(panel, bpy.context)
+    calls = draw_panels(bpy.context)
 
     inactive = {args[0] for kind, args, _ in calls if kind == "inactive prop"}
-    assert inactive == ({"keep_negative_weights"} if weights == "uniform" else set())
+    expected = {"keep_negative_weights"} if weights == "uniform" else set()
+    assert inactive & {"keep_negative_weights"} == expected
 
 
 def test_root_shim_exposes_register_only_when_imported_as_a_package():
