@@ -28,6 +28,26 @@ def check_writable(obj):
         )
     if len(obj.data.vertices) == 0:
         raise DeformError(f"'{obj.name}' has no vertices")
+    check_local(obj)
+
+
+def check_local(obj):
+    """Raise ``DeformError`` if `obj` or its mesh is linked from a library (or an override of one).
+
+    Their data is read-only (a library override does not override vertex
+    positions): Laplace's writes would not show, or be lost on reopening.
+    """
+    mesh = obj.data
+    for data, what in ((mesh, f"the mesh '{mesh.name}' of '{obj.name}'"), (obj, f"'{obj.name}'")):
+        library = data.library
+        if library is None and data.override_library is not None:
+            library = data.override_library.reference.library
+        if library is not None or data.override_library is not None:
+            source = f" '{library.filepath}'" if library is not None else ""
+            raise DeformError(
+                f"{what} is linked from the library{source}, which Laplace cannot write: "
+                "make it local first (Object ▸ Relations ▸ Make Local ▸ Selected Objects and Data)"
+            )
 
 
 def _check_group(obj, name, role):
