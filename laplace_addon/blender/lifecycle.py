@@ -23,6 +23,7 @@ from .guard import handlers_paused
 from .options import deform_options
 from .poses import (
     check_bound_handles,
+    check_evaluated,
     check_handles,
     handle_deltas,
     inverse,
@@ -99,6 +100,7 @@ def bind(obj, progress=None):
     report = progress or (lambda _fraction: None)
     check_writable(obj)
     check_handles(obj)
+    check_evaluated(obj)
     settings = obj.laplace_deform
     rest = stored.rest_positions(obj)
     # Without a stored rest the mesh shows its rest shape; with one (bound, or
@@ -228,6 +230,7 @@ def _live_state(obj, depsgraph):
     settings = obj.laplace_deform
     check_writable(obj)
     check_handles(obj)
+    check_evaluated(obj, depsgraph)
     check_bound_handles(obj)
     deltas, local_matrices = handle_deltas(obj, depsgraph)
     cached = session.lookup_any(obj)
@@ -291,6 +294,7 @@ def solve_live(obj, depsgraph=None, force=False, warm_start=None):
 def reset(obj):
     """Back to the rest shape, and the Empties back to their bind transforms."""
     check_writable(obj)
+    check_evaluated(obj)
     settings = obj.laplace_deform
     if not stored.has_rest(obj):
         raise DeformError(f"'{obj.name}' has no stored rest shape: it was never deformed")

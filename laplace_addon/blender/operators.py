@@ -11,6 +11,7 @@ import numpy as np
 from mathutils import Matrix, Vector
 
 from . import api, mesh_io, poses, preferences
+from .checks import check_writable
 from .errors import DeformError
 from .options import setting_values
 
@@ -161,7 +162,9 @@ class LAPLACE_OT_deform(_ObjectOperator, bpy.types.Operator):
 
     def run(self, _context, obj):
         settings = obj.laplace_deform
+        check_writable(obj)  # before the Empties: a linked mesh is the first thing to say
         poses.check_handles(obj)
+        poses.check_evaluated(obj)
         deltas, _ = poses.handle_deltas(obj)
         info = api.deform_object(
             obj,

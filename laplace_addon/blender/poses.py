@@ -11,6 +11,7 @@ Empties therefore deforms nothing; moving an Empty alone pulls its handle.
 The poses are stored on the handles (``stored``), as (4, 4) float64 matrices here.
 """
 
+import bpy
 import numpy as np
 
 from ..core.rigid_fit import rigid_fit
@@ -59,6 +60,44 @@ def check_handles(obj):
         if handle.vertex_group not in obj.vertex_groups:
             raise DeformError(
                 f"{label} of '{obj.name}': the vertex group no longer exists (deleted or renamed?)"
+            )
+
+
+def is_evaluated(obj, depsgraph):
+    """Whether the depsgraph evaluates `obj`'s transform: enabled in the view layer's viewports.
+
+    The handles' pointers pull a disabled Empty into the depsgraph as a bare ID,
+    "evaluated" without its transform, so ``is_evaluated`` alone cannot tell.
+    Hidden with the eye still counts: Blender evaluates those.
+    """
+    return (
+        obj.evaluated_get(depsgraph).is_evaluated
+        and not obj.hide_viewport
+        and depsgraph.view_layer.objects.get(obj.name) is not None
+        and not any(collection.hide_viewport for collection in obj.users_collection)
+    )
+
+
+def check_evaluated(obj, depsgraph=None):
+    """Raise ``DeformError`` unless `obj` and its handles' Empties are evaluated in the view layer.
+
+    An object disabled in viewports, in an excluded collection or only in
+    another scene is not evaluated: its ``matrix_world`` is whatever was last
+    flushed to it (the identity after reopening a file), so a pose read from it
+    would send the handle to the mesh's origin, or, for the mesh, measure the
+    Empties from a stale place.
+    """
+    if depsgraph is None:
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+    shown = "(disabled in viewports, in an excluded collection or in another scene): show it"
+    if not is_evaluated(obj, depsgraph):
+        raise DeformError(f"'{obj.name}' is hidden or excluded {shown}")
+    for number, handle in enumerate(obj.laplace_deform.handles, start=1):
+        empty = handle.empty
+        if empty is not None and not is_evaluated(empty, depsgraph):
+            raise DeformError(
+                f"the Empty '{empty.name}' of handle {number} ('{handle.vertex_group}') of "
+                f"'{obj.name}' is hidden or excluded {shown}"
             )
 
 

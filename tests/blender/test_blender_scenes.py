@@ -43,3 +43,90 @@ def test_a_mesh_linked_from_a_library_is_refused_and_untouched(addon, tmp_path):
             getattr(bpy.ops.laplace, operator)()
         np.testing.assert_array_equal(positions(obj), before)
     assert not obj.laplace_deform.is_bound
+
+
+# Objects that are not evaluated --------------------------------------------------
+
+
+def hide_in_viewports(empty):
+    empty.hide_viewport = True
+
+
+def exclude_collection(empty):
+    collection = bpy.data.collections.new("Excluded")
+    bpy.context.scene.collection.children.link(collection)
+    collection.objects.link(empty)
+    bpy.context.scene.collection.objects.unlink(empty)
+    bpy.context.view_layer.layer_collection.children["Excluded"].exclude = True
+
+
+def move_to_another_scene(empty):
+    other = bpy.data.scenes.new("Other")
+    other.collection.objects.link(empty)
+    bpy.context.scene.collection.objects.unlink(empty)
+
+
+def reopen(tmp_path, *objects):
+    """Save and reopen the file; the objects of the same names in it."""
+    names = [obj.name for obj in objects]
+    path = str(tmp_path / "scene.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    return [bpy.data.objects[name] for name in names]
+
+
+NOT_EVALUATED = [hide_in_viewports, exclude_collection, move_to_another_scene]
+
+
+@pytest.mark.parametrize("hide", NOT_EVALUATED, ids=lambda hide: hide.__name__)
+def test_bind_refuses_an_empty_that_is_not_evaluated(addon, hide, tmp_path):
+    obj = make_strip()
+    empty = set_up_handles(obj)
+    hide(empty)
+    obj, empty = reopen(tmp_path, obj, empty)
+    before = positions(obj)
+    activate(obj)
+
+    with pytest.raises(RuntimeError, match=f"Empty '{empty.name}' .* is hidden or excluded"):
+        bpy.ops.laplace.bind()
+
+    np.testing.assert_array_equal(positions(obj), before)
+    assert not obj.laplace_deform.is_bound
+
+
+@pytest.mark.parametrize("hide", NOT_EVALUATED, ids=lambda hide: hide.__name__)
+def test_a_bound_empty_not_evaluated_after_reopening_stops_live(bound_strip, hide, tmp_path):
+    obj, empty = bound_strip
+    empty.location.z += 0.5
+    update()
+    deformed = positions(obj)
+    hide(empty)
+    obj, empty = reopen(tmp_path, obj, empty)
+
+    obj.update_tag()  # any update of the scene
+    update()
+
+    assert "is hidden or excluded" in obj.laplace_deform.status
+    np.testing.assert_array_equal(positions(obj), deformed)
+    activate(obj)
+    for operator in ("reset", "deform"):
+        with pytest.raises(RuntimeError, match="is hidden or excluded"):
+            getattr(bpy.ops.laplace, operator)()
+    np.testing.assert_array_equal(positions(obj), deformed)
+
+
+def test_a_mesh_disabled_in_viewports_gets_nothing_written(bound_strip, tmp_path):
+    obj, empty = bound_strip
+    obj.hide_viewport = True
+    obj, empty = reopen(tmp_path, obj, empty)
+    before = positions(obj)
+
+    empty.location.z += 0.5
+    update()
+
+    assert f"'{obj.name}' is hidden or excluded" in obj.laplace_deform.status
+    np.testing.assert_array_equal(positions(obj), before)
+    obj.hide_viewport = False
+    update()
+    assert not obj.laplace_deform.status
+    assert not np.allclose(positions(obj), before)
