@@ -17,6 +17,7 @@ import numpy as np
 from ..core.rigid_fit import rigid_fit
 from . import mesh_io, stored
 from .errors import DeformError
+from .guard import handlers_paused
 
 # Two handle matrices closer than this (relative to their size) count as equal:
 # an Empty's matrix comes back about 1e-7 off after an update that did not move it.
@@ -55,8 +56,17 @@ def check_handles(obj):
         raise DeformError(f"'{obj.name}' has no handles: add one first")
     for number, handle in enumerate(settings.handles, start=1):
         label = f"handle {number} ('{handle.vertex_group}')"
+        if handle.empty is not None and not handle.empty.users_scene:
+            _let_go_of_deleted(handle)
         if handle.empty is None:
             raise DeformError(f"{label} of '{obj.name}' has no Empty: was it deleted?")
+        if _follows_geometry_of(handle.empty, obj):
+            raise DeformError(
+                f"the Empty '{handle.empty.name}' of {label} of '{obj.name}' follows the "
+                f"vertices of '{obj.name}' (a vertex parent, or a constraint targeting its "
+                "vertex group or surface), so every solve would move it again: make it follow "
+                "another object"
+            )
         if handle.vertex_group not in obj.vertex_groups:
             raise DeformError(
                 f"{label} of '{obj.name}': the vertex group no longer exists (deleted or renamed?)"
@@ -76,6 +86,54 @@ def is_evaluated(obj, depsgraph):
         and depsgraph.view_layer.objects.get(obj.name) is not None
         and not any(collection.hide_viewport for collection in obj.users_collection)
     )
+
+
+def _let_go_of_deleted(handle):
+    """Clear the handle's pointers to an Empty deleted from every scene.
+
+    Deleting an object with X only unlinks it while a pointer property holds
+    it: without this, the deleted Empty would be kept alive and saved.
+    """
+    deleted = handle.empty
+    with handlers_paused():
+        handle.empty = None
+        if handle.bound_empty == deleted:
+            handle.bound_empty = None
+
+
+# Parent types and constraints through which an object follows a mesh's vertices.
+_VERTEX_PARENTS = {"VERTEX", "VERTEX_3"}
+_SURFACE_CONSTRAINTS = {"SHRINKWRAP"}
+
+
+def _follows_geometry_of(empty, obj):
+    """Whether `empty`'s transform depends on `obj`'s vertices, through parents and constraints.
+
+    Walks the parent chain and the constraint targets (and theirs); a vertex
+    parent on `obj`, or a constraint on `obj` with a vertex group (``subtarget``)
+    or one that reads its surface, is such a dependency. Following `obj`'s
+    transform only is not: handle motions are taken relative to it.
+    """
+    seen, pending = set(), [empty]
+    while pending:
+        current = pending.pop()
+        if current.session_uid in seen:
+            continue
+        seen.add(current.session_uid)
+        if current.parent is not None:
+            if current.parent == obj and current.parent_type in _VERTEX_PARENTS:
+                return True
+            pending.append(current.parent)
+        for constraint in current.constraints:
+            target = getattr(constraint, "target", None)
+            if target is None:
+                continue
+            if target == obj and (
+                getattr(constraint, "subtarget", "") or constraint.type in _SURFACE_CONSTRAINTS
+            ):
+                return True
+            pending.append(target)
+    return False
 
 
 def check_evaluated(obj, depsgraph=None):

@@ -130,3 +130,84 @@ def test_a_mesh_disabled_in_viewports_gets_nothing_written(bound_strip, tmp_path
     update()
     assert not obj.laplace_deform.status
     assert not np.allclose(positions(obj), before)
+
+
+# Deleted Empties -------------------------------------------------------------------
+
+
+def test_an_empty_deleted_with_x_stops_live_and_is_let_go(bound_strip, tmp_path):
+    obj, empty = bound_strip
+    name = empty.name
+    activate(empty)
+    assert bpy.ops.object.delete() == {"FINISHED"}
+    before = positions(obj)
+
+    obj.update_tag()
+    update()
+
+    status = obj.laplace_deform.status
+    assert "handle 1 ('tip') of 'Strip' has no Empty: was it deleted?" in status
+    np.testing.assert_array_equal(positions(obj), before)
+    handle = obj.laplace_deform.handles[0]
+    assert handle.empty is None and handle.bound_empty is None
+    (obj,) = reopen(tmp_path, obj)
+    assert name not in bpy.data.objects  # not saved as an orphan
+
+
+# Empties that follow their own mesh -------------------------------------------------
+
+
+def vertex_parent(empty, obj):
+    tip = mesh_io.vertex_group_indices(obj, "tip")
+    world = empty.matrix_world.copy()
+    empty.parent = obj
+    empty.parent_type = "VERTEX"
+    empty.parent_vertices[0] = int(tip[0])
+    update()
+    empty.matrix_world = world
+
+
+def copy_location_of_group(empty, obj):
+    constraint = empty.constraints.new("COPY_LOCATION")
+    constraint.target = obj
+    constraint.subtarget = "tip"
+
+
+def through_another_empty(empty, obj):
+    middle = bpy.data.objects.new("Middle", None)
+    bpy.context.scene.collection.objects.link(middle)
+    vertex_parent(middle, obj)
+    constraint = empty.constraints.new("COPY_LOCATION")
+    constraint.target = middle
+
+
+FOLLOWING = [vertex_parent, copy_location_of_group, through_another_empty]
+
+
+@pytest.mark.parametrize("follow", FOLLOWING, ids=lambda follow: follow.__name__)
+def test_bind_refuses_an_empty_that_follows_its_mesh(addon, follow):
+    obj = make_strip()
+    empty = set_up_handles(obj)
+    follow(empty, obj)
+    update()
+    before = positions(obj)
+    activate(obj)
+
+    with pytest.raises(RuntimeError, match=f"'{empty.name}' .* follows the vertices of 'Strip'"):
+        bpy.ops.laplace.bind()
+
+    np.testing.assert_array_equal(positions(obj), before)
+
+
+@pytest.mark.parametrize("follow", FOLLOWING, ids=lambda follow: follow.__name__)
+def test_live_stops_when_an_empty_starts_following_its_mesh(bound_strip, follow):
+    obj, empty = bound_strip
+    follow(empty, obj)
+    update()
+    first = positions(obj)
+    for _ in range(3):  # each update would have solved again, the mesh drifting
+        obj.update_tag()
+        update()
+
+    assert "follows the vertices of 'Strip'" in obj.laplace_deform.status
+    np.testing.assert_array_equal(positions(obj), first)
