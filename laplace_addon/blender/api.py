@@ -21,7 +21,7 @@ import numpy as np
 from ..core import LaplacianDeformer
 from ..core.affine import transformed
 from . import lifecycle, stored
-from .checks import as_matrix, check_writable, selection_roles, triangles_of
+from .checks import as_matrix, check_single_user, check_writable, selection_roles, triangles_of
 from .errors import DeformError
 from .options import deform_options
 from .roles import constraints_from_roles
@@ -64,7 +64,8 @@ def unbind(obj):
     """Restore the rest shape and drop the binding and its stored data.
 
     Returns "" or a warning: when the vertices, faces or positions were edited
-    since bind, the rest shape is not restored and the mesh stays as it is.
+    since bind, the rest shape is not restored and the mesh stays as it is; and
+    the linked duplicates (objects sharing the mesh) unbound with it.
     """
     return lifecycle.unbind(obj) or ""
 
@@ -78,9 +79,10 @@ def apply(obj):
     """Keep the current shape as the new rest shape and drop the binding.
 
     The Empties' current poses become their reference poses: Bind again and
-    nothing moves.
+    nothing moves. Returns "" or a note naming the linked duplicates (objects
+    sharing the mesh) unbound with it.
     """
-    lifecycle.apply(obj)
+    return lifecycle.apply(obj) or ""
 
 
 def deform_object(
@@ -135,6 +137,7 @@ def deform_object(
     DeformError (a ValueError) on bad input; nothing is written then.
     """
     check_writable(obj)
+    check_single_user(obj)
     handles = dict(handles or {})
     names = list(handles)
     matrices = (

@@ -3,6 +3,7 @@
 Each raises ``DeformError`` with a message for the user; nothing has been written then.
 """
 
+import bpy
 import numpy as np
 
 from . import mesh_io
@@ -48,6 +49,32 @@ def check_local(obj):
                 f"{what} is linked from the library{source}, which Laplace cannot write: "
                 "make it local first (Object ▸ Relations ▸ Make Local ▸ Selected Objects and Data)"
             )
+
+
+def mesh_users(obj):
+    """The objects that use `obj`'s mesh (linked duplicates, Alt-D), `obj` first.
+
+    Loops over the file's objects: for operators and messages, never per update.
+    """
+    return [obj, *(other for other in bpy.data.objects if other.data == obj.data and other != obj)]
+
+
+def check_single_user(obj):
+    """Raise ``DeformError`` if `obj`'s mesh is shared with other objects (linked duplicates).
+
+    The copies would pull the one mesh each toward their own Empties, and one
+    rest shape cannot serve several bindings. Cheap: Blender counts the users.
+    """
+    mesh = obj.data
+    if mesh.users - int(mesh.use_fake_user) <= 1:
+        return
+    others = [other.name for other in mesh_users(obj)[1:]]
+    if others:
+        raise DeformError(
+            f"the mesh '{mesh.name}' of '{obj.name}' is also used by "
+            f"{', '.join(repr(name) for name in others)} (linked duplicates): make it "
+            "single-user first (Object ▸ Relations ▸ Make Single User ▸ Object & Data)"
+        )
 
 
 def _check_group(obj, name, role):

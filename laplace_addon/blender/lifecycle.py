@@ -17,7 +17,13 @@ import mathutils
 import numpy as np
 
 from . import mesh_io, preferences, session, stored
-from .checks import check_writable, selection_roles, triangles_of
+from .checks import (
+    check_single_user,
+    check_writable,
+    mesh_users,
+    selection_roles,
+    triangles_of,
+)
 from .errors import DeformError
 from .guard import handlers_paused
 from .options import deform_options
@@ -99,6 +105,7 @@ def bind(obj, progress=None):
     """
     report = progress or (lambda _fraction: None)
     check_writable(obj)
+    check_single_user(obj)
     check_handles(obj)
     check_evaluated(obj)
     settings = obj.laplace_deform
@@ -229,6 +236,7 @@ def _live_state(obj, depsgraph):
     """(deltas, local matrices, whether a solve is due) of `obj`'s handles; see ``needs_solve``."""
     settings = obj.laplace_deform
     check_writable(obj)
+    check_single_user(obj)
     check_handles(obj)
     check_evaluated(obj, depsgraph)
     check_bound_handles(obj)
@@ -294,6 +302,7 @@ def solve_live(obj, depsgraph=None, force=False, warm_start=None):
 def reset(obj):
     """Back to the rest shape, and the Empties back to their bind transforms."""
     check_writable(obj)
+    check_single_user(obj)
     check_evaluated(obj)
     settings = obj.laplace_deform
     if not stored.has_rest(obj):
@@ -329,26 +338,43 @@ def unbind(obj):
     with handlers_paused():
         if rest is not None:
             stored.write_shape(obj, rest)
-        _forget(obj)
-    return warning
+        stopped = _forget(obj)
+    return " ".join(note for note in (warning, _stopped_note(stopped)) if note) or None
 
 
 def apply(obj):
-    """Keep the current shape as the new rest and drop the binding."""
+    """Keep the current shape as the new rest and drop the binding.
+
+    Returns None, or a note naming the linked duplicates unbound with it.
+    """
     check_writable(obj)
     settings = obj.laplace_deform
     with handlers_paused():
-        _forget(obj)
+        stopped = _forget(obj)
         for handle in settings.handles:
             if handle.empty is not None:
                 # The Empties' current pose now corresponds to the (new) rest shape.
                 record_reference(obj, handle)
+    return _stopped_note(stopped)
 
 
 def _forget(obj):
-    session.forget(obj)
+    """Drop the binding of `obj`'s mesh, and of every object sharing it; their names."""
     stored.drop(obj)
-    settings = obj.laplace_deform
-    settings.is_bound = False
-    settings.overlap_count = 0
-    settings.status = ""
+    stopped = []
+    for user in mesh_users(obj):
+        session.forget(user)
+        settings = user.laplace_deform
+        if user != obj and settings.is_bound:
+            stopped.append(user.name)
+        settings.is_bound = False
+        settings.overlap_count = 0
+        settings.status = ""
+    return stopped
+
+
+def _stopped_note(stopped):
+    if not stopped:
+        return None
+    names = ", ".join(repr(name) for name in stopped)
+    return f"also unbound, as they share this mesh (linked duplicates): {names}"

@@ -205,8 +205,9 @@ class LAPLACE_OT_apply(_ObjectOperator, bpy.types.Operator):
     bl_label = "Apply"
 
     def run(self, _context, obj):
-        api.apply(obj)
-        return f"Applied: the current shape of '{obj.name}' is its new rest shape"
+        note = api.apply(obj)
+        note = f"; {note}" if note else ""
+        return f"Applied: the current shape of '{obj.name}' is its new rest shape{note}"
 
 
 CLASSES = (

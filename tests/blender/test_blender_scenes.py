@@ -211,3 +211,67 @@ def test_live_stops_when_an_empty_starts_following_its_mesh(bound_strip, follow)
 
     assert "follows the vertices of 'Strip'" in obj.laplace_deform.status
     np.testing.assert_array_equal(positions(obj), first)
+
+
+# Linked duplicates -------------------------------------------------------------------
+
+
+def linked_duplicate(obj):
+    activate(obj)
+    bpy.ops.object.duplicate(linked=True)
+    copy = bpy.context.object
+    assert copy.data == obj.data
+    return copy
+
+
+def test_bind_refuses_a_mesh_shared_by_linked_duplicates(addon):
+    obj = make_strip()
+    set_up_handles(obj)
+    copy = linked_duplicate(obj)
+    before = positions(obj)
+    activate(obj)
+
+    with pytest.raises(RuntimeError, match=f"also used by '{copy.name}' .*Make Single User"):
+        bpy.ops.laplace.bind()
+    np.testing.assert_array_equal(positions(obj), before)
+
+
+def test_linked_duplicates_of_a_bound_mesh_stop_live_and_unbind_together(bound_strip, capfd):
+    obj, empty = bound_strip
+    copy = linked_duplicate(obj)
+    copy.location.x += 5.0
+    update()
+    before = positions(obj)
+
+    empty.location.z += 0.5
+    update()
+
+    np.testing.assert_array_equal(positions(obj), before)  # neither pulls the shared mesh
+    for each in (obj, copy):
+        assert "linked duplicates" in each.laplace_deform.status
+    activate(copy)
+    assert bpy.ops.laplace.unbind() == {"FINISHED"}
+    assert f"also unbound, as they share this mesh (linked duplicates): '{obj.name}'" in (
+        capfd.readouterr().out
+    )
+    assert not obj.laplace_deform.is_bound and not copy.laplace_deform.is_bound
+
+
+def test_a_linked_duplicate_made_single_user_keeps_its_own_rest_shape(bound_strip):
+    obj, empty = bound_strip
+    rest = positions(obj)
+    copy = linked_duplicate(obj)
+    activate(copy)
+    bpy.ops.object.make_single_user(object=True, obdata=True)
+    assert copy.data != obj.data
+    activate(copy)
+    assert bpy.ops.laplace.unbind() == {"FINISHED"}
+
+    empty.location.z += 0.5
+    update()
+
+    assert obj.laplace_deform.is_bound and not obj.laplace_deform.status
+    assert not np.allclose(positions(obj), rest)
+    activate(obj)
+    assert bpy.ops.laplace.reset() == {"FINISHED"}
+    np.testing.assert_array_equal(positions(obj), rest)
