@@ -221,8 +221,11 @@ def current_binding(obj):
     binding = session.lookup_any(obj)
     # A rebuild verifies the topology and positions itself, so they are checked here
     # only to keep a binding: checking first would read and sign the positions twice.
+    # Another mesh swapped in (the data-block menu, Link Object Data) is rebuilt from
+    # what it stores, or refused when it stores nothing.
     if (
         binding is None
+        or binding.mesh_uid != obj.data.session_uid
         or not binding.fits(options_for(obj))
         or binding.topology != current_topology(obj)
     ):

@@ -25,6 +25,7 @@ class Binding:
     topology: str
     handle_count: int
     options: DeformOptions  # the options it was built with
+    mesh_uid: int = 0  # session_uid of the mesh it was built from (``store`` records it)
 
     @classmethod
     def build(cls, rest, triangles, roles, topology, handle_count, options):
@@ -97,7 +98,8 @@ def lookup_any(obj):
 
 
 def store(obj, binding):
-    """Keep `binding` as the only one for `obj`."""
+    """Keep `binding` as the only one for `obj`, built from `obj`'s current mesh."""
+    binding.mesh_uid = obj.data.session_uid
     _bindings[_key(obj)] = binding
 
 

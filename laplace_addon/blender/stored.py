@@ -57,7 +57,10 @@ def read(obj):
     """
     roles = mesh_io.read_point_ints(obj.data, ROLE_ATTRIBUTE)
     if roles is None or not has_rest(obj):
-        raise DeformError(f"'{obj.name}' lost its stored binding data: Bind again")
+        raise DeformError(
+            f"the mesh '{obj.data.name}' of '{obj.name}' holds no stored binding (another mesh "
+            "swapped in, or its data removed): Bind again"
+        )
     rest = rest_positions(obj)
     return StoredBinding(rest, roles, obj.data[REST_TOPOLOGY_KEY], handle_count(roles))
 

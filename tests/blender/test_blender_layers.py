@@ -154,5 +154,5 @@ def test_stored_read_names_what_is_missing(bound_strip):
     assert record.handle_count == 1 and record.rest.shape == (len(obj.data.vertices), 3)
     assert record.topology == mesh_io.topology_signature(obj.data)
     mesh_io.remove_attribute(obj.data, stored.ROLE_ATTRIBUTE)
-    with pytest.raises(DeformError, match="'Strip' lost its stored binding data: Bind again"):
+    with pytest.raises(DeformError, match=r"of 'Strip' holds no stored binding .*: Bind again"):
         stored.read(obj)
