@@ -76,8 +76,32 @@ def current_topology(obj):
         signature = mesh_io.topology_signature(mesh)
         if signature == stored.rest_topology(obj):
             stored.check_unedited(obj)
+            check_membership(obj, mesh_io.read_point_ints(mesh, stored.ROLE_ATTRIBUTE))
         session.trust_topology(mesh.name, counts, signature)
     return signature
+
+
+def check_membership(obj, bound_roles):
+    """Raise ``DeformError`` unless the groups give each vertex the (n,) role it had at bind.
+
+    Vertices assigned to or removed from the anchor, region or a handle group
+    since Bind would otherwise be ignored. The roles are read again from the
+    groups (one evaluation) and compared with the stored ones, vectorized;
+    ``current_topology`` does it only after a geometry update, which a group
+    edit is, so a drag pays nothing for it.
+    """
+    settings = obj.laplace_deform
+    roles, _ = selection_roles(
+        obj,
+        settings.anchor_group,
+        [handle.vertex_group for handle in settings.handles],
+        settings.roi_group,
+    )
+    if bound_roles is None or not np.array_equal(roles, bound_roles):
+        raise DeformError(
+            f"the vertex groups of '{obj.name}' changed since it was bound (vertices assigned "
+            "or removed, or another anchor or region group): Bind again"
+        )
 
 
 def _record_stats(settings, binding, bind_seconds=None):
@@ -185,6 +209,7 @@ def rebind_from_file(obj):
     settings = obj.laplace_deform
     mesh = obj.data
     saved = stored.read(obj)
+    check_membership(obj, saved.roles)
     # read has just verified what current_topology would, so its result is trusted
     # as is: verifying again would hash the faces and sign the positions twice.
     session.trust_topology(mesh.name, mesh_io.element_counts(mesh), saved.topology)

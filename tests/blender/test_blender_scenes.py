@@ -275,3 +275,55 @@ def test_a_linked_duplicate_made_single_user_keeps_its_own_rest_shape(bound_stri
     activate(obj)
     assert bpy.ops.laplace.reset() == {"FINISHED"}
     np.testing.assert_array_equal(positions(obj), rest)
+
+
+# Another mesh swapped in ---------------------------------------------------------------
+
+
+def test_another_mesh_swapped_in_stops_live_and_keeps_its_shape(bound_strip):
+    obj, empty = bound_strip
+    other = make_strip("Other", width=6)  # the same topology, three times as wide
+    swapped = other.data
+    bpy.data.objects.remove(other)
+    shape = mesh_io.read_positions(swapped)
+
+    obj.data = swapped
+    empty.location.z += 0.5
+    update()
+
+    assert "holds no stored binding" in obj.laplace_deform.status
+    assert "Bind again" in obj.laplace_deform.status
+    np.testing.assert_array_equal(mesh_io.read_positions(swapped), shape)
+
+
+# Group membership changed after Bind --------------------------------------------------
+
+
+def assign_in_edit_mode(obj, group_name, indices):
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.mesh.select_all(action="DESELECT")
+    bpy.ops.object.mode_set(mode="OBJECT")
+    selected = np.zeros(len(obj.data.vertices), dtype=bool)
+    selected[indices] = True
+    obj.data.vertices.foreach_set("select", selected)
+    bpy.ops.object.mode_set(mode="EDIT")
+    obj.vertex_groups.active_index = obj.vertex_groups[group_name].index
+    bpy.ops.object.vertex_group_assign()
+    bpy.ops.object.mode_set(mode="OBJECT")
+
+
+@pytest.mark.parametrize("reload", [False, True], ids=["live", "after reopening"])
+def test_vertices_assigned_to_a_handle_group_after_bind_stop_live(bound_strip, reload, tmp_path):
+    obj, empty = bound_strip
+    x = positions(obj)[:, 0]
+    assign_in_edit_mode(obj, "tip", np.flatnonzero(np.abs(x - 1.0) < 0.1))
+    update()
+    if reload:
+        obj, empty = reopen(tmp_path, obj, empty)
+    before = positions(obj)
+
+    empty.location.z += 0.5
+    update()
+
+    assert "vertex groups of 'Strip' changed since it was bound" in obj.laplace_deform.status
+    np.testing.assert_array_equal(positions(obj), before)
