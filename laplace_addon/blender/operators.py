@@ -54,38 +54,51 @@ class LAPLACE_OT_add_handle(_ObjectOperator, bpy.types.Operator):
         return obj is not None and obj.mode == "EDIT"
 
     def run(self, context, obj):
-        # Edit-Mode selections reach the mesh data only when it is synced; vertex
-        # groups can only be edited in Object Mode.
-        bpy.ops.object.mode_set(mode="OBJECT")
-        try:
-            mesh = obj.data
-            selected = np.zeros(len(mesh.vertices), dtype=bool)
-            mesh.vertices.foreach_get("select", selected)
-            indices = np.flatnonzero(selected)
-            if len(indices) == 0:
-                raise DeformError(f"no vertices of '{obj.name}' are selected")
-            group = obj.vertex_groups.new(name="Handle")
-            mesh_io.set_vertex_group(obj, group.name, indices)
-            centroid = mesh_io.read_positions(mesh)[indices].mean(axis=0)
-            empty = bpy.data.objects.new(f"{obj.name} {group.name}", None)
-            empty.empty_display_type = preferences.current().handle_display
-            empty.empty_display_size = _display_size(obj, mesh)
-            for collection in obj.users_collection:
-                collection.objects.link(empty)
-            # An unrotated, unscaled Empty: only its motion from here on counts.
-            empty.matrix_world = Matrix.Translation(obj.matrix_world @ Vector(centroid.tolist()))
-            settings = obj.laplace_deform
-            handle = settings.handles.add()
-            handle.vertex_group = group.name
-            handle.empty = empty
-            # The Empty's pose now stands for the rest shape: the reference of later moves.
-            context.view_layer.update()
-            poses.record_reference(obj, handle)
-            settings.active_handle_index = len(settings.handles) - 1
-        finally:
-            bpy.ops.object.mode_set(mode="EDIT")
-        note = " (Bind again to use it)" if obj.laplace_deform.is_bound else ""
+        # Never leaves Edit Mode: undoing an operator that leaves it, creates an
+        # object and enters it again crashes Blender 4.3 (its bug, add-on or not).
+        # update_from_editmode syncs the selection and positions to the mesh data.
+        obj.update_from_editmode()
+        mesh = obj.data
+        selected = np.zeros(len(mesh.vertices), dtype=bool)
+        mesh.vertices.foreach_get("select", selected)
+        indices = np.flatnonzero(selected)
+        if len(indices) == 0:
+            raise DeformError(f"no vertices of '{obj.name}' are selected")
+        group = obj.vertex_groups.new(name="Handle")
+        _assign_selected(context, obj, group)
+        centroid = mesh_io.read_positions(mesh)[indices].mean(axis=0)
+        empty = bpy.data.objects.new(f"{obj.name} {group.name}", None)
+        empty.empty_display_type = preferences.current().handle_display
+        empty.empty_display_size = _display_size(obj, mesh)
+        for collection in obj.users_collection:
+            collection.objects.link(empty)
+        # An unrotated, unscaled Empty: only its motion from here on counts.
+        empty.matrix_world = Matrix.Translation(obj.matrix_world @ Vector(centroid.tolist()))
+        settings = obj.laplace_deform
+        handle = settings.handles.add()
+        handle.vertex_group = group.name
+        handle.empty = empty
+        # The Empty's pose now stands for the rest shape: the reference of later moves.
+        poses.record_reference(obj, handle)
+        settings.active_handle_index = len(settings.handles) - 1
+        note = " (Bind again to use it)" if settings.is_bound else ""
         return f"Handle '{group.name}' with {len(indices)} vertices{note}"
+
+
+def _assign_selected(context, obj, group):
+    """Assign the Edit-Mode selection to `group` at weight 1, from Edit Mode.
+
+    Blender's own Assign writes the edit mesh's deform layer in one call;
+    ``VertexGroup.add`` would need Object Mode.
+    """
+    tool_settings = context.scene.tool_settings
+    weight = tool_settings.vertex_group_weight
+    obj.vertex_groups.active_index = group.index
+    tool_settings.vertex_group_weight = 1.0
+    try:
+        bpy.ops.object.vertex_group_assign()
+    finally:
+        tool_settings.vertex_group_weight = weight
 
 
 def _display_size(obj, mesh):

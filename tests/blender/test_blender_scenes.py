@@ -2,6 +2,7 @@
 meshes, groups edited after Bind, Empties that follow their own mesh, deleted Empties,
 library overrides. Each is refused or stops Live with a message, and nothing is written."""
 
+import bmesh
 import bpy
 import numpy as np
 import pytest
@@ -327,3 +328,55 @@ def test_vertices_assigned_to_a_handle_group_after_bind_stop_live(bound_strip, r
 
     assert "vertex groups of 'Strip' changed since it was bound" in obj.laplace_deform.status
     np.testing.assert_array_equal(positions(obj), before)
+
+
+# Add Handle stays in Edit Mode ----------------------------------------------------------
+
+
+def test_add_handle_never_leaves_edit_mode(addon):
+    """Leaving and re-entering Edit Mode is what crashes Blender 4.3's undo after it;
+    a round trip rebuilds the edit mesh, so a BMesh of the edit mesh would die with it."""
+    obj = make_strip()
+    activate(obj)
+    tool_settings = bpy.context.scene.tool_settings
+    tool_settings.vertex_group_weight = 0.25  # the user's Assign weight, kept
+    tip = mesh_io.vertex_group_indices(obj, "tip")
+    assign_selection(obj, tip)
+    edit_mesh = bmesh.from_edit_mesh(obj.data)
+
+    assert bpy.ops.laplace.add_handle() == {"FINISHED"}
+
+    assert len(edit_mesh.verts) == len(obj.data.vertices)  # still the same edit mesh
+    assert tool_settings.vertex_group_weight == 0.25
+    bpy.ops.object.mode_set(mode="OBJECT")
+    group = obj.laplace_deform.handles[0].vertex_group
+    np.testing.assert_array_equal(mesh_io.vertex_group_indices(obj, group), tip)
+    np.testing.assert_array_equal(mesh_io.vertex_group_weights(obj, group)[tip], 1.0)
+
+
+def assign_selection(obj, indices):
+    """Edit Mode with exactly `indices` selected."""
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.mesh.select_all(action="DESELECT")
+    bpy.ops.object.mode_set(mode="OBJECT")
+    selected = np.zeros(len(obj.data.vertices), dtype=bool)
+    selected[indices] = True
+    obj.data.vertices.foreach_set("select", selected)
+    bpy.ops.object.mode_set(mode="EDIT")
+
+
+# Small meshes, small moves --------------------------------------------------------------
+
+
+def test_a_small_move_of_a_small_mesh_is_solved(addon):
+    obj = make_strip(length=0.004, width=0.002)  # 4 mm long, in metres
+    empty = set_up_handles(obj, method="lse")
+    activate(obj)
+    assert bpy.ops.laplace.bind() == {"FINISHED"}
+    tip = mesh_io.vertex_group_indices(obj, "tip")
+    rest = positions(obj)
+
+    empty.location.z += 2e-6  # 2 µm, 1/2000 of the mesh's size
+    update()
+
+    np.testing.assert_allclose(positions(obj)[tip, 2] - rest[tip, 2], 2e-6, rtol=1e-2)
