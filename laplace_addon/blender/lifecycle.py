@@ -36,6 +36,7 @@ from .poses import (
     kept_reference,
     local_matrix,
     matrices_close,
+    mesh_size,
     record_reference,
     reference_holding_shown,
 )
@@ -186,8 +187,9 @@ def bind(obj, progress=None):
         settings.last_iterations = 0
         settings.max_residual = 0.0
         settings.status = ""
+    size = mesh_size(obj)
     posed = any(
-        not matrices_close(current, reference)
+        not matrices_close(current, reference, size)
         for current, reference in zip(current_poses, reference_poses, strict=True)
     )
     if posed:
@@ -272,9 +274,10 @@ def _live_state(obj, depsgraph):
     cached = session.lookup_any(obj)
     if cached is not None and not cached.fits(options_for(obj)):
         return deltas, local_matrices, True  # a solver setting changed: show its result now
+    size = mesh_size(obj)
     due = not all(
         stored.is_recorded(handle.solved_matrix)
-        and matrices_close(current, stored.pose(handle.solved_matrix))
+        and matrices_close(current, stored.pose(handle.solved_matrix), size)
         for handle, current in zip(settings.handles, local_matrices, strict=True)
     )
     return deltas, local_matrices, due
@@ -309,7 +312,8 @@ def solve_live(obj, depsgraph=None, force=False, warm_start=None):
     if warm_start is None:
         warm_start = preferences.current().warm_start
     identity = np.eye(4)
-    if all(matrices_close(delta, identity) for delta in deltas):
+    size = mesh_size(obj)
+    if all(matrices_close(delta, identity, size) for delta in deltas):
         # Every handle at its bind pose: the rest shape is the exact minimizer.
         positions = binding.deformer.rest
     else:

@@ -19,14 +19,32 @@ from . import mesh_io, stored
 from .errors import DeformError
 from .guard import handlers_paused
 
-# Two handle matrices closer than this (relative to their size) count as equal:
-# an Empty's matrix comes back about 1e-7 off after an update that did not move it.
+# Two handle matrices closer than this count as equal, relative to their linear
+# parts' size and, for translations, to the mesh's: an Empty's matrix comes back
+# about 1e-7 off (float32) after an update that did not move it.
 MATRIX_TOLERANCE = 1e-5
 
 
-def matrices_close(a, b):
-    scale = max(1.0, float(np.abs(a).max()), float(np.abs(b).max()))
-    return float(np.abs(a - b).max()) <= MATRIX_TOLERANCE * scale
+def matrices_close(a, b, size=1.0):
+    """Whether (4, 4) poses `a` and `b` are the same up to rounding.
+
+    The linear parts are compared relative to their largest entry (at least 1),
+    the translations relative to `size`, the mesh's extent in local units
+    (``mesh_size``), so that a small mesh's small moves still count.
+    """
+    linear = max(1.0, float(np.abs(a[:3, :3]).max()), float(np.abs(b[:3, :3]).max()))
+    reach = max(size, float(np.abs(a[:3, 3]).max()), float(np.abs(b[:3, 3]).max()))
+    return (
+        float(np.abs(a[:3, :3] - b[:3, :3]).max()) <= MATRIX_TOLERANCE * linear
+        and float(np.abs(a[:3, 3] - b[:3, 3]).max()) <= MATRIX_TOLERANCE * reach
+        and float(np.abs(a[3] - b[3]).max()) <= MATRIX_TOLERANCE
+    )
+
+
+def mesh_size(obj):
+    """The largest extent of `obj`'s bounding box in its local space (1 for a single point)."""
+    extent = float(np.ptp(np.array(obj.bound_box), axis=0).max())
+    return extent if extent > 0 else 1.0
 
 
 def inverse(matrix, what):
