@@ -13,6 +13,7 @@ The modules (see also the README's developer section):
 - ``lifecycle``: what those do to a bound object, and the live solve;
 - ``stored``: every key written into a ``.blend``, and ``read``, its one check;
 - ``session``: the factored bindings of this session (what cannot be stored);
+- ``bound``: which objects are bound, so updates visit only those;
 - ``roles``: per-vertex role codes ↔ index sets (no ``bpy``);
 - ``poses``: the handles' Empty poses and the motions they ask for;
 - ``options``: settings and preferences → ``core.options.DeformOptions``;

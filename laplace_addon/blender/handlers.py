@@ -26,7 +26,7 @@ which loading a file clears, is made again by ``load_post``.
 import bpy
 from bpy.app.handlers import persistent
 
-from . import scheduler, session
+from . import bound, scheduler, session
 from .guard import handlers_paused, paused
 from .properties import LaplaceDeformSettings
 
@@ -38,8 +38,12 @@ _SUBSCRIPTION_OWNER = globals().get("_SUBSCRIPTION_OWNER") or object()
 
 
 def live_objects(scene):
-    """Mesh objects of `scene` that are bound with Live on."""
-    return [obj for obj in scene.objects if scheduler.is_live(obj)]
+    """Mesh objects of `scene` that are bound with Live on (``bound``: only those are visited)."""
+    return [
+        obj
+        for obj in bound.objects()
+        if scheduler.is_live(obj) and scene.objects.get(obj.name) is not None
+    ]
 
 
 def update_live_objects(scene, depsgraph, warm_start=None, may_defer=False):
@@ -90,7 +94,7 @@ def on_live_switched():
     if paused():
         return
     with handlers_paused():
-        for obj in bpy.data.objects:
+        for obj in bound.objects():
             if scheduler.is_live(obj):
                 scheduler.update(obj, None)
 
@@ -109,6 +113,7 @@ def _subscribe_to_live():
 def on_data_reloaded(*_args):
     scheduler.reset()
     session.clear()
+    bound.clear()
 
 
 @persistent
@@ -148,3 +153,4 @@ def unregister():
     bpy.msgbus.clear_by_owner(_SUBSCRIPTION_OWNER)
     scheduler.reset()
     session.clear()
+    bound.clear()

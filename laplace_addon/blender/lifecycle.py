@@ -16,7 +16,7 @@ scheduler and put a failure in ``settings.status``. None needs an operator conte
 import mathutils
 import numpy as np
 
-from . import mesh_io, preferences, session, stored
+from . import bound, mesh_io, preferences, session, stored
 from .checks import (
     check_single_user,
     check_writable,
@@ -181,6 +181,7 @@ def bind(obj, progress=None):
         stored.write_shape(obj, rest)
         session.store(obj, binding)
         settings.is_bound = True
+        bound.add(obj)
         settings.overlap_count = overlap
         settings.bind_seconds = binding.deformer.stats.bind_seconds
         settings.solve_seconds = 0.0

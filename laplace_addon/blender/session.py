@@ -108,6 +108,12 @@ def forget(obj):
     _bindings.pop(_key(obj), None)
 
 
+def keep_only(uids):
+    """Drop the bindings of objects whose ``session_uid`` is not in `uids` (deleted ones)."""
+    for key in [key for key in _bindings if key not in uids]:
+        del _bindings[key]
+
+
 def clear():
     """Drop all bindings and trusted topologies (file load, undo, redo, unregister)."""
     _bindings.clear()

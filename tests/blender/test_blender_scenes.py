@@ -7,7 +7,7 @@ import bpy
 import numpy as np
 import pytest
 
-from laplace_addon.blender import mesh_io
+from laplace_addon.blender import mesh_io, scheduler, session
 
 from .conftest import activate, make_strip, set_up_handles
 
@@ -380,3 +380,41 @@ def test_a_small_move_of_a_small_mesh_is_solved(addon):
     update()
 
     np.testing.assert_allclose(positions(obj)[tip, 2] - rest[tip, 2], 2e-6, rtol=1e-2)
+
+
+# What updates visit, what the session keeps ------------------------------------------
+
+
+def test_updates_visit_only_the_bound_objects(bound_strip, monkeypatch):
+    obj, empty = bound_strip
+    for number in range(50):
+        other = bpy.data.objects.new(f"Other {number}", bpy.data.meshes.new(f"Other {number}"))
+        bpy.context.scene.collection.objects.link(other)
+    update()
+    visited = []
+    is_live = scheduler.is_live
+
+    def counted(each):
+        visited.append(each.name)
+        return is_live(each)
+
+    monkeypatch.setattr(scheduler, "is_live", counted)
+
+    empty.location.z += 0.5
+    update()
+
+    assert visited == [obj.name]
+    assert obj.laplace_deform.last_iterations > 0  # and it solved
+
+
+def test_a_deleted_bound_object_drops_its_factorization(bound_strip):
+    obj, empty = bound_strip
+    uid = obj.session_uid
+    assert session.lookup_any(obj) is not None
+    activate(obj)
+    assert bpy.ops.object.delete() == {"FINISHED"}
+
+    empty.location.z += 0.5
+    update()
+
+    assert uid not in session._bindings
