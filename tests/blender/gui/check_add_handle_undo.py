@@ -11,12 +11,29 @@ timer (key presses cannot be delivered under Xvfb), prints one ``LAPLACE-CHECK``
 with what undo left, and quits with status 0; a crash ends Blender with a signal instead.
 """
 
-import sys
+import traceback
 
 import addon_utils
+import bmesh
 import bpy
 
 MODULE = "bl_ext.user_default.laplace_deform"
+SCENE = "/tmp/laplace-undo-check.blend"
+
+
+def step(function):
+    """A timer step: any exception is printed and quits Blender, so a run never hangs."""
+
+    def run():
+        try:
+            function()
+        except Exception:
+            traceback.print_exc()
+            print("LAPLACE-CHECK failed", flush=True)
+            bpy.ops.wm.quit_blender()
+        return None
+
+    return run
 
 
 def view3d_context():
@@ -26,46 +43,72 @@ def view3d_context():
     return {"window": window, "area": area, "region": region}
 
 
+def later(function):
+    bpy.app.timers.register(step(function), first_interval=0.5, persistent=True)
+
+
 def set_up():
+    """A grid with its x > 0.9 column selected, saved and opened: the undo history's start."""
     addon_utils.enable(MODULE, default_set=True)
+    for obj in list(bpy.data.objects):
+        bpy.data.objects.remove(obj)
+    mesh = bpy.data.meshes.new("Grid")
+    grid = bmesh.new()
+    bmesh.ops.create_grid(grid, x_segments=10, y_segments=10, size=1.0)
+    for vertex in grid.verts:  # 100 vertices: a loop is fine in a check script
+        vertex.select = vertex.co.x > 0.9
+    grid.to_mesh(mesh)
+    grid.free()
+    obj = bpy.data.objects.new("Grid", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+    bpy.ops.wm.save_as_mainfile(filepath=SCENE)
+    later(enter_edit_mode)
+    bpy.ops.wm.open_mainfile(filepath=SCENE)
+
+
+def enter_edit_mode():
     with bpy.context.temp_override(**view3d_context()):
-        bpy.ops.object.select_all(action="SELECT")
-        bpy.ops.object.delete()
-        bpy.ops.mesh.primitive_grid_add(x_subdivisions=10, y_subdivisions=10, size=2.0)
-        bpy.ops.object.mode_set(mode="EDIT")
-        bpy.ops.mesh.select_all(action="DESELECT")
-        bpy.ops.object.mode_set(mode="OBJECT")
-        obj = bpy.context.object
-        for vertex in obj.data.vertices:  # a 121-vertex grid: a loop is fine here
-            vertex.select = vertex.co.x > 0.9
-        bpy.ops.object.mode_set(mode="EDIT")
-        bpy.ops.ed.undo_push(message="selection")
-    bpy.app.timers.register(add_handle, first_interval=0.5)
+        # "EXEC_DEFAULT", True: push an undo step, as a click does (scripts' calls do not).
+        bpy.ops.object.mode_set("EXEC_DEFAULT", True, mode="EDIT")
+        # A selection made in Edit Mode, as a user's: an edit-mesh undo step before Add Handle.
+        bpy.ops.mesh.select_all("EXEC_DEFAULT", True, action="SELECT")
+    later(add_handle)
 
 
 def add_handle():
     with bpy.context.temp_override(**view3d_context()):
-        result = bpy.ops.laplace.add_handle()
-        print(f"LAPLACE-CHECK add_handle {result}", flush=True)
-    bpy.app.timers.register(undo, first_interval=0.5)
+        result = bpy.ops.laplace.add_handle("EXEC_DEFAULT", True)
+    print(f"LAPLACE-CHECK add_handle {result}: {state()}", flush=True)
+    later(undo)
 
 
 def undo():
     with bpy.context.temp_override(**view3d_context()):
         bpy.ops.ed.undo()
-    bpy.app.timers.register(report, first_interval=0.5)
+    print(f"LAPLACE-CHECK first undo survived: {state()}", flush=True)
+    later(undo_again)
+
+
+def undo_again():
+    with bpy.context.temp_override(**view3d_context()):
+        bpy.ops.ed.undo()
+    later(report)
+
+
+def state():
+    obj = bpy.data.objects["Grid"]
+    empties = [other.name for other in bpy.data.objects if other.type == "EMPTY"]
+    return (
+        f"mode={obj.mode} handles={len(obj.laplace_deform.handles)} "
+        f"groups={[group.name for group in obj.vertex_groups]} empties={empties}"
+    )
 
 
 def report():
-    obj = bpy.data.objects["Grid"]
-    empties = [other.name for other in bpy.data.objects if other.type == "EMPTY"]
-    print(
-        f"LAPLACE-CHECK undo survived: mode={obj.mode} handles={len(obj.laplace_deform.handles)} "
-        f"groups={[group.name for group in obj.vertex_groups]} empties={empties}",
-        flush=True,
-    )
-    sys.stdout.flush()
+    print(f"LAPLACE-CHECK undo survived: {state()}", flush=True)
     bpy.ops.wm.quit_blender()
 
 
-bpy.app.timers.register(set_up, first_interval=0.5)
+later(set_up)

@@ -10,10 +10,10 @@ zip=$(ls /tmp/laplace-dist/*.zip | head -n 1)
 "$REAL_BLENDER" run blender --command extension install-file -r user_default -e "$zip"
 failed=0
 for run in $(seq "$RUNS"); do
-  if "$REAL_BLENDER" gui blender --python tests/blender/gui/check_add_handle_undo.py \
+  if timeout 180 "$REAL_BLENDER" gui blender --python tests/blender/gui/check_add_handle_undo.py \
       >"/tmp/laplace-undo-check-$run.log" 2>&1 \
       && grep -q "LAPLACE-CHECK undo survived" "/tmp/laplace-undo-check-$run.log"; then
-    echo "run $run: $(grep 'LAPLACE-CHECK undo' "/tmp/laplace-undo-check-$run.log")"
+    echo "run $run: $(grep 'LAPLACE-CHECK' "/tmp/laplace-undo-check-$run.log" | tr '\n' ' ')"
   else
     echo "run $run: FAILED (see /tmp/laplace-undo-check-$run.log)"; failed=1
   fi
