@@ -339,7 +339,11 @@ def reset(obj):
     check_evaluated(obj)
     settings = obj.laplace_deform
     if not stored.has_rest(obj):
-        raise DeformError(f"'{obj.name}' has no stored rest shape: it was never deformed")
+        raise DeformError(
+            f"nothing to reset: '{obj.name}' has no stored rest shape (not bound or deformed "
+            "since its last Apply or Unbind)"
+        )
+    _check_shared_empties(obj)
     rest = stored.rest_positions(obj)
     world = np.array(obj.matrix_world)
     with handlers_paused():
@@ -350,6 +354,32 @@ def reset(obj):
                 handle.empty.matrix_world = mathutils.Matrix(bind_world.tolist())
                 handle.solved_matrix = handle.bind_matrix
         settings.status = ""
+
+
+def _check_shared_empties(obj):
+    """Raise ``DeformError`` if two handles share an Empty with different reference poses.
+
+    No pose of that Empty gives both handles their rest: Reset would leave the
+    mesh off its rest shape at the next update.
+    """
+    size = mesh_size(obj)
+    first_handle = {}
+    for number, handle in enumerate(obj.laplace_deform.handles, start=1):
+        if handle.empty is None or not stored.is_recorded(handle.bind_matrix):
+            continue
+        key = handle.empty.session_uid
+        if key not in first_handle:
+            first_handle[key] = (number, handle)
+            continue
+        first_number, first = first_handle[key]
+        references = stored.pose(first.bind_matrix), stored.pose(handle.bind_matrix)
+        if not matrices_close(*references, size):
+            raise DeformError(
+                f"handles {first_number} ('{first.vertex_group}') and {number} "
+                f"('{handle.vertex_group}') of '{obj.name}' share the Empty '{handle.empty.name}' "
+                "with different reference poses, so no pose of it gives the rest shape: give "
+                "each handle its own Empty and Bind again, or Unbind to restore the rest shape"
+            )
 
 
 def unbind(obj):

@@ -418,3 +418,24 @@ def test_a_deleted_bound_object_drops_its_factorization(bound_strip):
     update()
 
     assert uid not in session._bindings
+
+
+# Reset with two handles on one Empty ---------------------------------------------------
+
+
+def test_reset_refuses_two_handles_sharing_an_empty_with_different_references(bound_strip):
+    obj, empty = bound_strip
+    empty.location.z += 0.5
+    update()
+    x = positions(obj)[:, 0]
+    mesh_io.set_vertex_group(obj, "middle", np.flatnonzero(np.abs(x - 0.154) < 0.05))
+    handle = obj.laplace_deform.handles.add()
+    handle.vertex_group, handle.empty = "middle", empty
+    activate(obj)
+    assert bpy.ops.laplace.bind() == {"FINISHED"}  # the new handle's reference holds the pose
+    before = positions(obj)
+
+    with pytest.raises(RuntimeError, match="share the Empty 'Strip tip' with different reference"):
+        bpy.ops.laplace.reset()
+
+    np.testing.assert_array_equal(positions(obj), before)
