@@ -106,7 +106,11 @@ def selection_roles(obj, anchor_group, handle_groups, roi_group=None):
     members = mesh_io.vertex_groups_indices(obj, [name for name, _ in groups])
     for (name, role), indices in zip(groups, members, strict=True):
         if len(indices) == 0:
-            raise DeformError(f"the {role} vertex group '{name}' of '{obj.name}' is empty")
+            # A member at weight 0 is no member (see the README): "empty" would be untrue.
+            raise DeformError(
+                f"the {role} vertex group '{name}' of '{obj.name}' has no vertex with a weight "
+                "above 0"
+            )
     anchors = members[0]
     handle_sets = members[1 : 1 + len(handle_groups)]
     roi = members[-1] if roi_group else None

@@ -86,6 +86,13 @@ def rest_positions(obj):
     rest = mesh_io.read_point_vectors(mesh, REST_ATTRIBUTE)
     if rest is None:
         return mesh_io.read_positions(mesh)
+    if REST_TOPOLOGY_KEY not in mesh:
+        # The attribute without the record of its mesh: Join (Ctrl-J) merges a
+        # bound mesh's attributes into one that never stored a rest shape.
+        raise DeformError(
+            f"'{obj.name}' carries a Laplace rest shape it never stored (joined from a bound "
+            "mesh?): Unbind clears it, then Bind"
+        )
     if mesh.get(REST_TOPOLOGY_KEY) != mesh_io.topology_signature(mesh):
         raise DeformError(
             f"the vertices or faces of '{obj.name}' changed since its rest shape was stored: "

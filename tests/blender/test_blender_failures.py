@@ -172,11 +172,13 @@ def test_empty_anchor_group_is_refused(strip):
     before = positions(obj)
 
     with pytest.raises(
-        RuntimeError, match="Error: the anchor vertex group 'nothing' of 'Strip' is empty"
+        RuntimeError,
+        match="Error: the anchor vertex group 'nothing' of 'Strip' has no vertex with a weight",
     ):
         bpy.ops.laplace.bind()
     with pytest.raises(
-        RuntimeError, match="Error: the anchor vertex group 'nothing' of 'Strip' is empty"
+        RuntimeError,
+        match="Error: the anchor vertex group 'nothing' of 'Strip' has no vertex with a weight",
     ):
         bpy.ops.laplace.deform()
 

@@ -439,3 +439,35 @@ def test_reset_refuses_two_handles_sharing_an_empty_with_different_references(bo
         bpy.ops.laplace.reset()
 
     np.testing.assert_array_equal(positions(obj), before)
+
+
+# Messages that say what is wrong --------------------------------------------------------
+
+
+def test_a_group_whose_members_all_weigh_zero_is_not_called_empty(addon):
+    obj = make_strip()
+    set_up_handles(obj)
+    mesh_io.set_vertex_group(obj, "fixed", mesh_io.vertex_group_indices(obj, "fixed"), weight=0.0)
+    activate(obj)
+
+    with pytest.raises(
+        RuntimeError, match="'fixed' of 'Strip' has no vertex with a weight above 0"
+    ):
+        bpy.ops.laplace.bind()
+
+
+def test_bind_after_joining_a_bound_mesh_into_a_never_bound_one_says_so(bound_strip):
+    bound, _ = bound_strip
+    other = make_strip("Other")
+    other.location.y += 5.0
+    for each in bpy.context.view_layer.objects:
+        each.select_set(each in (bound, other))
+    bpy.context.view_layer.objects.active = other
+    assert bpy.ops.object.join() == {"FINISHED"}
+    set_up_handles(other)
+    activate(other)
+
+    with pytest.raises(RuntimeError, match="carries a Laplace rest shape it never stored"):
+        bpy.ops.laplace.bind()
+    assert bpy.ops.laplace.unbind() == {"FINISHED"}
+    assert bpy.ops.laplace.bind() == {"FINISHED"}
