@@ -89,7 +89,7 @@ class LAPLACE_PT_deform(bpy.types.Panel):
         if lifecycle.options_changed(obj):
             box.label(text="Solver settings changed: they apply at the next update", icon="INFO")
         if settings.status:
-            box.label(text=settings.status, icon="ERROR")
+            box.label(text=settings.status, icon="INFO" if settings.status_is_note else "ERROR")
 
 
 CLASSES = (LAPLACE_UL_handles, LAPLACE_PT_deform)

@@ -150,6 +150,11 @@ class LaplaceDeformSettings(bpy.types.PropertyGroup):
     status: bpy.props.StringProperty(
         name="Status", description="Why the last live update did not solve, if it did not"
     )
+    status_is_note: bpy.props.BoolProperty(
+        name="Status Is a Note",
+        options={"HIDDEN"},
+        description="The status says why Live waits (Edit Mode), not that something is wrong",
+    )
 
 
 CLASSES = (LaplaceHandle, LaplaceDeformSettings)

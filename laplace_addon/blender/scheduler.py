@@ -73,7 +73,24 @@ def report_failure(obj, error):
         # Written only on change: a property write triggers another update.
         with handlers_paused():
             obj.laplace_deform.status = message
+            obj.laplace_deform.status_is_note = False
         print(f"Laplace: {message}")
+
+
+def waits_in_edit_mode(obj):
+    """True, with a note in `obj`'s status (not printed), while `obj` is in Edit Mode.
+
+    Nothing is wrong yet: Live waits, and the mesh catches up on leaving it.
+    """
+    if obj.mode != "EDIT":
+        return False
+    message = f"'{obj.name}' is in Edit Mode: Live waits, and catches up in Object Mode"
+    settings = obj.laplace_deform
+    if settings.status != message:
+        with handlers_paused():
+            settings.status = message
+            settings.status_is_note = True
+    return True
 
 
 def update(obj, depsgraph, warm_start=None, may_defer=False):
@@ -83,6 +100,8 @@ def update(obj, depsgraph, warm_start=None, may_defer=False):
     handles moved is left to the timer when Blender is interactive; otherwise
     it is solved now (``lifecycle.solve_live``, a no-op if nothing moved).
     """
+    if waits_in_edit_mode(obj):
+        return
     try:
         if may_defer and interactive() and is_slow(obj):
             if lifecycle.needs_solve(obj, depsgraph):
@@ -114,7 +133,7 @@ def solve_pending():
     with handlers_paused():
         for name in names:
             obj = bpy.data.objects.get(name)
-            if obj is None or not is_live(obj):
+            if obj is None or not is_live(obj) or waits_in_edit_mode(obj):
                 continue
             try:
                 # No depsgraph: the original objects hold the matrices the last

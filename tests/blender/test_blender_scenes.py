@@ -471,3 +471,16 @@ def test_bind_after_joining_a_bound_mesh_into_a_never_bound_one_says_so(bound_st
         bpy.ops.laplace.bind()
     assert bpy.ops.laplace.unbind() == {"FINISHED"}
     assert bpy.ops.laplace.bind() == {"FINISHED"}
+
+
+def test_edit_mode_on_a_bound_mesh_is_a_note_not_an_error(bound_strip, capfd):
+    obj, empty = bound_strip
+    capfd.readouterr()
+    activate(obj)
+    bpy.ops.object.mode_set(mode="EDIT")
+    empty.location.z += 0.5
+    update()
+
+    settings = obj.laplace_deform
+    assert "is in Edit Mode: Live waits" in settings.status and settings.status_is_note
+    assert "Laplace:" not in capfd.readouterr().out  # nothing printed to the console
