@@ -23,7 +23,7 @@ from ..core import LaplacianDeformer
 from ..core.affine import transformed
 from ..core.symmetry import DEFAULT_TOLERANCE, mirrored_transforms, symmetrized_keeping
 from . import distortion, lifecycle, session, stored
-from .checks import as_matrix, check_writable, selection_roles, triangles_of
+from .checks import as_matrix, check_single_user, check_writable, selection_roles, triangles_of
 from .errors import DeformError
 from .options import deform_options
 from .roles import constraints_from_roles, mirrored_constraints
@@ -78,7 +78,8 @@ def unbind(obj):
     """Restore the rest shape and drop the binding and its stored data.
 
     Returns "" or a warning: when the vertices, faces or positions were edited
-    since bind, the rest shape is not restored and the mesh stays as it is.
+    since bind, the rest shape is not restored and the mesh stays as it is; and
+    the linked duplicates (objects sharing the mesh) unbound with it.
     """
     return lifecycle.unbind(obj) or ""
 
@@ -92,19 +93,22 @@ def apply(obj):
     """Keep the current shape as the new rest shape and drop the binding.
 
     The Empties' current poses become their reference poses: Bind again and
-    nothing moves.
+    nothing moves. Returns "" or a note naming the linked duplicates (objects
+    sharing the mesh) unbound with it.
     """
-    lifecycle.apply(obj)
+    return lifecycle.apply(obj) or ""
 
 
 def apply_as_shape_key(obj, name="Laplace Edit"):
-    """Keep the current shape as a shape key `name` and drop the binding; returns its name.
+    """Keep the current shape as a shape key `name` and drop the binding.
 
     The rest shape stays (as the Basis; a mesh without keys gets one), and the
     key, relative to it, shows the edit at its value. Blender adds a suffix to
-    a name already taken.
+    a name already taken. Returns the key's name, and "" or a note naming the
+    linked duplicates (objects sharing the mesh) unbound with it.
     """
-    return lifecycle.apply_as_shape_key(obj, name)
+    kept, note = lifecycle.apply_as_shape_key(obj, name)
+    return kept, note or ""
 
 
 def deform_object(
@@ -172,6 +176,7 @@ def deform_object(
             "handles must be a dict {vertex group name: 4×4 matrix}, "
             f"got {type(handles).__name__} {handles!r:.40}"
         )
+    check_single_user(obj)
     handles = dict(handles or {})
     names = list(handles)
     matrices = (

@@ -3,6 +3,7 @@
 Each raises ``DeformError`` with a message for the user; nothing has been written then.
 """
 
+import bpy
 import numpy as np
 
 from ..core import validation
@@ -28,6 +29,52 @@ def check_writable(obj):
         raise DeformError(str(error)) from None
     if len(obj.data.vertices) == 0:
         raise DeformError(f"'{obj.name}' has no vertices")
+    check_local(obj)
+
+
+def check_local(obj):
+    """Raise ``DeformError`` if `obj` or its mesh is linked from a library (or an override of one).
+
+    Their data is read-only (a library override does not override vertex
+    positions): Laplace's writes would not show, or be lost on reopening.
+    """
+    mesh = obj.data
+    for data, what in ((mesh, f"the mesh '{mesh.name}' of '{obj.name}'"), (obj, f"'{obj.name}'")):
+        library = data.library
+        if library is None and data.override_library is not None:
+            library = data.override_library.reference.library
+        if library is not None or data.override_library is not None:
+            source = f" '{library.filepath}'" if library is not None else ""
+            raise DeformError(
+                f"{what} is linked from the library{source}, which Laplace cannot write: "
+                "make it local first (Object ▸ Relations ▸ Make Local ▸ Selected Objects and Data)"
+            )
+
+
+def mesh_users(obj):
+    """The objects that use `obj`'s mesh (linked duplicates, Alt-D), `obj` first.
+
+    Loops over the file's objects: for operators and messages, never per update.
+    """
+    return [obj, *(other for other in bpy.data.objects if other.data == obj.data and other != obj)]
+
+
+def check_single_user(obj):
+    """Raise ``DeformError`` if `obj`'s mesh is shared with other objects (linked duplicates).
+
+    The copies would pull the one mesh each toward their own Empties, and one
+    rest shape cannot serve several bindings. Cheap: Blender counts the users.
+    """
+    mesh = obj.data
+    if mesh.users - int(mesh.use_fake_user) <= 1:
+        return
+    others = [other.name for other in mesh_users(obj)[1:]]
+    if others:
+        raise DeformError(
+            f"the mesh '{mesh.name}' of '{obj.name}' is also used by "
+            f"{', '.join(repr(name) for name in others)} (linked duplicates): make it "
+            "single-user first (Object ▸ Relations ▸ Make Single User ▸ Object & Data)"
+        )
 
 
 def _check_group(obj, name, role):
@@ -59,7 +106,11 @@ def selection_roles(obj, anchor_group, handle_groups, roi_group=None):
     members = mesh_io.vertex_groups_indices(obj, [name for name, _ in groups])
     for (name, role), indices in zip(groups, members, strict=True):
         if len(indices) == 0:
-            raise DeformError(f"the {role} vertex group '{name}' of '{obj.name}' is empty")
+            # A member at weight 0 is no member (see the README): "empty" would be untrue.
+            raise DeformError(
+                f"the {role} vertex group '{name}' of '{obj.name}' has no vertex with a weight "
+                "above 0"
+            )
     anchors = members[0]
     handle_sets = members[1 : 1 + len(handle_groups)]
     roi = members[-1] if roi_group else None

@@ -18,19 +18,27 @@ import mathutils
 import numpy as np
 
 from ..core.symmetry import find_mirror
-from . import distortion, mesh_io, preferences, session, shape_keys, stored
-from .checks import check_writable, selection_roles, triangles_of
+from . import bound, distortion, mesh_io, preferences, session, shape_keys, stored
+from .checks import (
+    check_single_user,
+    check_writable,
+    mesh_users,
+    selection_roles,
+    triangles_of,
+)
 from .errors import DeformError
 from .guard import handlers_paused
 from .options import deform_options
 from .poses import (
     check_bound_handles,
+    check_evaluated,
     check_handles,
     handle_deltas,
     inverse,
     kept_reference,
     local_matrix,
     matrices_close,
+    mesh_size,
     record_reference,
     reference_holding_shown,
 )
@@ -105,12 +113,15 @@ def current_topology(obj):
         signature = mesh_io.topology_signature(mesh)
         if signature == stored.rest_topology(obj):
             stored.check_unedited(obj)
+            check_membership(obj, mesh_io.read_point_ints(mesh, stored.ROLE_ATTRIBUTE))
         session.trust_topology(mesh.name, counts, signature)
     return signature
 
 
-def set_status(obj, message):
+def set_status(obj, message, note=False):
     """Show `message` ("" for none) as `obj`'s panel status, and redraw the sidebars.
+
+    A `note` is shown as information, not as an error: nothing is wrong yet.
 
     Written only on change (a property write triggers another depsgraph update).
     A write from a handler or the message bus sends no notifier, so the 3D
@@ -118,15 +129,39 @@ def set_status(obj, message):
     until something else redraws the sidebar.
     """
     settings = obj.laplace_deform
-    if settings.status == message:
+    if settings.status == message and settings.status_is_note == note:
         return
     with handlers_paused():
         settings.status = message
+        settings.status_is_note = note
     window_manager = bpy.context.window_manager
     for window in window_manager.windows if window_manager is not None else ():
         for area in window.screen.areas:
             if area.type == "VIEW_3D":
                 area.tag_redraw()
+
+
+def check_membership(obj, bound_roles):
+    """Raise ``DeformError`` unless the groups give each vertex the (n,) role it had at bind.
+
+    Vertices assigned to or removed from the anchor, region or a handle group
+    since Bind would otherwise be ignored. The roles are read again from the
+    groups (one evaluation) and compared with the stored ones, vectorized;
+    ``current_topology`` does it only after a geometry update, which a group
+    edit is, so a drag pays nothing for it.
+    """
+    settings = obj.laplace_deform
+    roles, _ = selection_roles(
+        obj,
+        settings.anchor_group,
+        [handle.vertex_group for handle in settings.handles],
+        settings.roi_group,
+    )
+    if bound_roles is None or not np.array_equal(roles, bound_roles):
+        raise DeformError(
+            f"the vertex groups of '{obj.name}' changed since it was bound (vertices assigned "
+            "or removed, or another anchor or region group): Bind again"
+        )
 
 
 def _record_stats(settings, binding, bind_seconds=None):
@@ -154,7 +189,9 @@ def bind(obj, progress=None):
     """
     report = progress or (lambda _fraction: None)
     check_writable(obj)
+    check_single_user(obj)
     check_handles(obj)
+    check_evaluated(obj)
     settings = obj.laplace_deform
     rest = stored.rest_positions(obj)
     # Without a stored rest the mesh shows its rest shape; with one (bound, or
@@ -212,6 +249,7 @@ def bind(obj, progress=None):
         distortion.write(obj, rest, rest, triangles)
         session.store(obj, binding)
         settings.is_bound = True
+        bound.add(obj)
         settings.overlap_count = overlap
         settings.mirror_gap = relative_gap(mirror, rest) if mirror is not None else 0.0
         settings.bind_seconds = binding.deformer.stats.bind_seconds
@@ -219,8 +257,9 @@ def bind(obj, progress=None):
         settings.last_iterations = 0
         settings.max_residual = 0.0
         settings.status = ""
+    size = mesh_size(obj)
     posed = any(
-        not matrices_close(current, reference)
+        not matrices_close(current, reference, size)
         for current, reference in zip(current_poses, reference_poses, strict=True)
     )
     if posed:
@@ -241,6 +280,7 @@ def rebind_from_file(obj):
     settings = obj.laplace_deform
     mesh = obj.data
     saved = stored.read(obj)
+    check_membership(obj, saved.roles)
     # read has just verified what current_topology would, so its result is trusted
     # as is: verifying again would hash the faces and sign the positions twice.
     session.trust_topology(mesh.name, mesh_io.element_counts(mesh), saved.topology)
@@ -279,7 +319,14 @@ def current_binding(obj):
     binding = session.lookup_any(obj)
     # A rebuild verifies the topology and positions itself, so they are checked here
     # only to keep a binding: checking first would read and sign the positions twice.
-    if binding is None or not fits(binding, obj) or binding.topology != current_topology(obj):
+    # Another mesh swapped in (the data-block menu, Link Object Data) is rebuilt from
+    # what it stores, or refused when it stores nothing.
+    if (
+        binding is None
+        or binding.mesh_uid != obj.data.session_uid
+        or not fits(binding, obj)
+        or binding.topology != current_topology(obj)
+    ):
         binding = rebind_from_file(obj)
     if binding.handle_count != len(obj.laplace_deform.handles):
         raise DeformError(f"the handles of '{obj.name}' changed since it was bound: Bind again")
@@ -290,15 +337,18 @@ def _live_state(obj, depsgraph):
     """(deltas, local matrices, whether a solve is due) of `obj`'s handles; see ``needs_solve``."""
     settings = obj.laplace_deform
     check_writable(obj)
+    check_single_user(obj)
     check_handles(obj)
+    check_evaluated(obj, depsgraph)
     check_bound_handles(obj)
     deltas, local_matrices = handle_deltas(obj, depsgraph)
     cached = session.lookup_any(obj)
     if cached is not None and not fits(cached, obj):
         return deltas, local_matrices, True  # a solver setting changed: show its result now
+    size = mesh_size(obj)
     due = not all(
         stored.is_recorded(handle.solved_matrix)
-        and matrices_close(current, stored.pose(handle.solved_matrix))
+        and matrices_close(current, stored.pose(handle.solved_matrix), size)
         for handle, current in zip(settings.handles, local_matrices, strict=True)
     )
     return deltas, local_matrices, due
@@ -331,7 +381,8 @@ def solve_live(obj, depsgraph=None, force=False, warm_start=None):
     if warm_start is None:
         warm_start = preferences.current().warm_start
     identity = np.eye(4)
-    if all(matrices_close(delta, identity) for delta in deltas):
+    size = mesh_size(obj)
+    if all(matrices_close(delta, identity, size) for delta in deltas):
         # Every handle at its bind pose: the rest shape is the exact minimizer.
         positions = binding.deformer.rest
     else:
@@ -352,9 +403,15 @@ def solve_live(obj, depsgraph=None, force=False, warm_start=None):
 def reset(obj):
     """Back to the rest shape, and the Empties back to their bind transforms."""
     check_writable(obj)
+    check_single_user(obj)
+    check_evaluated(obj)
     settings = obj.laplace_deform
     if not stored.has_rest(obj):
-        raise DeformError(f"'{obj.name}' has no stored rest shape: it was never deformed")
+        raise DeformError(
+            f"nothing to reset: '{obj.name}' has no stored rest shape (not bound or deformed "
+            "since its last Apply or Unbind)"
+        )
+    _check_shared_empties(obj)
     rest = stored.rest_positions(obj)
     world = np.array(obj.matrix_world)
     with handlers_paused():
@@ -367,6 +424,32 @@ def reset(obj):
                 handle.empty.matrix_world = mathutils.Matrix(bind_world.tolist())
                 handle.solved_matrix = handle.bind_matrix
     set_status(obj, "")
+
+
+def _check_shared_empties(obj):
+    """Raise ``DeformError`` if two handles share an Empty with different reference poses.
+
+    No pose of that Empty gives both handles their rest: Reset would leave the
+    mesh off its rest shape at the next update.
+    """
+    size = mesh_size(obj)
+    first_handle = {}
+    for number, handle in enumerate(obj.laplace_deform.handles, start=1):
+        if handle.empty is None or not stored.is_recorded(handle.bind_matrix):
+            continue
+        key = handle.empty.session_uid
+        if key not in first_handle:
+            first_handle[key] = (number, handle)
+            continue
+        first_number, first = first_handle[key]
+        references = stored.pose(first.bind_matrix), stored.pose(handle.bind_matrix)
+        if not matrices_close(*references, size):
+            raise DeformError(
+                f"handles {first_number} ('{first.vertex_group}') and {number} "
+                f"('{handle.vertex_group}') of '{obj.name}' share the Empty '{handle.empty.name}' "
+                "with different reference poses, so no pose of it gives the rest shape: give "
+                "each handle its own Empty and Bind again, or Unbind to restore the rest shape"
+            )
 
 
 def unbind(obj):
@@ -391,8 +474,8 @@ def unbind(obj):
             if obj.laplace_deform.distortion != "none":
                 distortion.write(obj, rest, rest, mesh_io.loop_triangles(obj.data))
             shape_keys.remove(obj)  # a shape-key output: the Basis is the rest shape
-        _forget(obj)
-    return warning
+        stopped = _forget(obj)
+    return " ".join(note for note in (warning, _stopped_note(stopped)) if note) or None
 
 
 def apply(obj):
@@ -400,44 +483,59 @@ def apply(obj):
 
     With a shape-key output, the Laplace key's displacement goes into every
     other key and the key is removed (``shape_keys.apply_into_basis``).
+    Returns None, or a note naming the linked duplicates unbound with it.
     """
     check_writable(obj)
     with handlers_paused():
         shape_keys.apply_into_basis(obj)
-        _forget_keeping_pose(obj)
+        return _forget_keeping_pose(obj)
 
 
 def apply_as_shape_key(obj, name):
-    """Keep the current shape as the shape key `name` and drop the binding; returns its name.
+    """Keep the current shape as the shape key `name` and drop the binding.
 
     The rest shape (the Basis) stays; the key, at its value, shows the edit.
+    Returns the key's name, and None or a note naming the linked duplicates unbound with it.
     """
     check_writable(obj)
     current = shape_keys.shown_positions(obj)
     rest = stored.rest_positions(obj)
     with handlers_paused():
         kept = shape_keys.keep_as_shape_key(obj, name, rest, current)
-        _forget_keeping_pose(obj)
-    return kept
+        return kept, _forget_keeping_pose(obj)
 
 
 def _forget_keeping_pose(obj):
-    _forget(obj)
+    """``_forget``, with the Empties' current pose as the one for the (new) rest shape."""
+    stopped = _forget(obj)
     for handle in obj.laplace_deform.handles:
         if handle.empty is not None:
-            # The Empties' current pose now corresponds to the shape shown.
             record_reference(obj, handle)
+    return _stopped_note(stopped)
 
 
 def _forget(obj):
-    session.forget(obj)
+    """Drop the binding of `obj`'s mesh, and of every object sharing it; their names."""
     stored.drop(obj)
-    settings = obj.laplace_deform
-    settings.is_bound = False
-    settings.overlap_count = 0
-    # The figures described the binding: "Not bound" shows none.
-    settings.bind_seconds = 0.0
-    settings.solve_seconds = 0.0
-    settings.last_iterations = 0
-    settings.max_residual = 0.0
-    set_status(obj, "")
+    stopped = []
+    for user in mesh_users(obj):
+        session.forget(user)
+        settings = user.laplace_deform
+        if user != obj and settings.is_bound:
+            stopped.append(user.name)
+        settings.is_bound = False
+        settings.overlap_count = 0
+        # The figures described the binding: "Not bound" shows none.
+        settings.bind_seconds = 0.0
+        settings.solve_seconds = 0.0
+        settings.last_iterations = 0
+        settings.max_residual = 0.0
+        set_status(user, "")
+    return stopped
+
+
+def _stopped_note(stopped):
+    if not stopped:
+        return None
+    names = ", ".join(repr(name) for name in stopped)
+    return f"also unbound, as they share this mesh (linked duplicates): {names}"

@@ -248,7 +248,7 @@ def _draw_state(layout, context, obj):
             box, context, "Solver settings changed: they apply at the next update", "INFO"
         )
     if settings.status:
-        wrapped_label(box, context, settings.status, "ERROR")
+        wrapped_label(box, context, settings.status, "INFO" if settings.status_is_note else "ERROR")
 
 
 def _draw_figures(stats, settings):

@@ -11,20 +11,40 @@ Empties therefore deforms nothing; moving an Empty alone pulls its handle.
 The poses are stored on the handles (``stored``), as (4, 4) float64 matrices here.
 """
 
+import bpy
 import numpy as np
 
 from ..core.rigid_fit import rigid_fit
 from . import mesh_io, stored
 from .errors import DeformError
+from .guard import handlers_paused
 
-# Two handle matrices closer than this (relative to their size) count as equal:
-# an Empty's matrix comes back about 1e-7 off after an update that did not move it.
+# Two handle matrices closer than this count as equal, relative to their linear
+# parts' size and, for translations, to the mesh's: an Empty's matrix comes back
+# about 1e-7 off (float32) after an update that did not move it.
 MATRIX_TOLERANCE = 1e-5
 
 
-def matrices_close(a, b):
-    scale = max(1.0, float(np.abs(a).max()), float(np.abs(b).max()))
-    return float(np.abs(a - b).max()) <= MATRIX_TOLERANCE * scale
+def matrices_close(a, b, size=1.0):
+    """Whether (4, 4) poses `a` and `b` are the same up to rounding.
+
+    The linear parts are compared relative to their largest entry (at least 1),
+    the translations relative to `size`, the mesh's extent in local units
+    (``mesh_size``), so that a small mesh's small moves still count.
+    """
+    linear = max(1.0, float(np.abs(a[:3, :3]).max()), float(np.abs(b[:3, :3]).max()))
+    reach = max(size, float(np.abs(a[:3, 3]).max()), float(np.abs(b[:3, 3]).max()))
+    return (
+        float(np.abs(a[:3, :3] - b[:3, :3]).max()) <= MATRIX_TOLERANCE * linear
+        and float(np.abs(a[:3, 3] - b[:3, 3]).max()) <= MATRIX_TOLERANCE * reach
+        and float(np.abs(a[3] - b[3]).max()) <= MATRIX_TOLERANCE
+    )
+
+
+def mesh_size(obj):
+    """The largest extent of `obj`'s bounding box in its local space (1 for a single point)."""
+    extent = float(np.ptp(np.array(obj.bound_box), axis=0).max())
+    return extent if extent > 0 else 1.0
 
 
 def inverse(matrix, what):
@@ -54,11 +74,106 @@ def check_handles(obj):
         raise DeformError(f"'{obj.name}' has no handles: add one first")
     for number, handle in enumerate(settings.handles, start=1):
         label = f"handle {number} ('{handle.vertex_group}')"
+        if handle.empty is not None and not handle.empty.users_scene:
+            _let_go_of_deleted(handle)
         if handle.empty is None:
             raise DeformError(f"{label} of '{obj.name}' has no Empty: was it deleted?")
+        if _follows_geometry_of(handle.empty, obj):
+            raise DeformError(
+                f"the Empty '{handle.empty.name}' of {label} of '{obj.name}' follows the "
+                f"vertices of '{obj.name}' (a vertex parent, or a constraint targeting its "
+                "vertex group or surface), so every solve would move it again: make it follow "
+                "another object"
+            )
         if handle.vertex_group not in obj.vertex_groups:
             raise DeformError(
                 f"{label} of '{obj.name}': the vertex group no longer exists (deleted or renamed?)"
+            )
+
+
+def is_evaluated(obj, depsgraph):
+    """Whether the depsgraph evaluates `obj`'s transform: enabled in the view layer's viewports.
+
+    The handles' pointers pull a disabled Empty into the depsgraph as a bare ID,
+    "evaluated" without its transform, so ``is_evaluated`` alone cannot tell.
+    Hidden with the eye still counts: Blender evaluates those.
+    """
+    return (
+        obj.evaluated_get(depsgraph).is_evaluated
+        and not obj.hide_viewport
+        and depsgraph.view_layer.objects.get(obj.name) is not None
+        and not any(collection.hide_viewport for collection in obj.users_collection)
+    )
+
+
+def _let_go_of_deleted(handle):
+    """Clear the handle's pointers to an Empty deleted from every scene.
+
+    Deleting an object with X only unlinks it while a pointer property holds
+    it: without this, the deleted Empty would be kept alive and saved.
+    """
+    deleted = handle.empty
+    with handlers_paused():
+        handle.empty = None
+        if handle.bound_empty == deleted:
+            handle.bound_empty = None
+
+
+# Parent types and constraints through which an object follows a mesh's vertices.
+_VERTEX_PARENTS = {"VERTEX", "VERTEX_3"}
+_SURFACE_CONSTRAINTS = {"SHRINKWRAP"}
+
+
+def _follows_geometry_of(empty, obj):
+    """Whether `empty`'s transform depends on `obj`'s vertices, through parents and constraints.
+
+    Walks the parent chain and the constraint targets (and theirs); a vertex
+    parent on `obj`, or a constraint on `obj` with a vertex group (``subtarget``)
+    or one that reads its surface, is such a dependency. Following `obj`'s
+    transform only is not: handle motions are taken relative to it.
+    """
+    seen, pending = set(), [empty]
+    while pending:
+        current = pending.pop()
+        if current.session_uid in seen:
+            continue
+        seen.add(current.session_uid)
+        if current.parent is not None:
+            if current.parent == obj and current.parent_type in _VERTEX_PARENTS:
+                return True
+            pending.append(current.parent)
+        for constraint in current.constraints:
+            target = getattr(constraint, "target", None)
+            if target is None:
+                continue
+            if target == obj and (
+                getattr(constraint, "subtarget", "") or constraint.type in _SURFACE_CONSTRAINTS
+            ):
+                return True
+            pending.append(target)
+    return False
+
+
+def check_evaluated(obj, depsgraph=None):
+    """Raise ``DeformError`` unless `obj` and its handles' Empties are evaluated in the view layer.
+
+    An object disabled in viewports, in an excluded collection or only in
+    another scene is not evaluated: its ``matrix_world`` is whatever was last
+    flushed to it (the identity after reopening a file), so a pose read from it
+    would send the handle to the mesh's origin, or, for the mesh, measure the
+    Empties from a stale place.
+    """
+    if depsgraph is None:
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+    shown = "(disabled in viewports, in an excluded collection or in another scene): show it"
+    if not is_evaluated(obj, depsgraph):
+        raise DeformError(f"'{obj.name}' is hidden or excluded {shown}")
+    for number, handle in enumerate(obj.laplace_deform.handles, start=1):
+        empty = handle.empty
+        if empty is not None and not is_evaluated(empty, depsgraph):
+            raise DeformError(
+                f"the Empty '{empty.name}' of handle {number} ('{handle.vertex_group}') of "
+                f"'{obj.name}' is hidden or excluded {shown}"
             )
 
 

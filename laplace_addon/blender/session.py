@@ -30,6 +30,7 @@ class Binding:
     options: DeformOptions  # the options it was built with
     mirror: Mirror | None = None  # the symmetry it mirrors handle motions by, if any
     symmetry: tuple | None = None  # the (axis name, tolerance) the mirror was found with
+    mesh_uid: int = 0  # session_uid of the mesh it was built from (``store`` records it)
 
     @classmethod
     def build(
@@ -131,13 +132,20 @@ def lookup_any(obj):
 
 
 def store(obj, binding):
-    """Keep `binding` as the only one for `obj`."""
+    """Keep `binding` as the only one for `obj`, built from `obj`'s current mesh."""
+    binding.mesh_uid = obj.data.session_uid
     _bindings[_key(obj)] = binding
 
 
 def forget(obj):
     """Drop `obj`'s binding."""
     _bindings.pop(_key(obj), None)
+
+
+def keep_only(uids):
+    """Drop the bindings of objects whose ``session_uid`` is not in `uids` (deleted ones)."""
+    for key in [key for key in _bindings if key not in uids]:
+        del _bindings[key]
 
 
 def clear():

@@ -60,7 +60,10 @@ def read(obj):
     """
     roles = mesh_io.read_point_ints(obj.data, ROLE_ATTRIBUTE)
     if roles is None or not has_rest(obj):
-        raise DeformError(f"'{obj.name}' lost its stored binding data: Bind again")
+        raise DeformError(
+            f"the mesh '{obj.data.name}' of '{obj.name}' holds no stored binding (another mesh "
+            "swapped in, or its data removed): Bind again"
+        )
     rest = rest_positions(obj)
     return StoredBinding(rest, roles, obj.data[REST_TOPOLOGY_KEY], handle_count(roles))
 
@@ -86,6 +89,13 @@ def rest_positions(obj):
     rest = mesh_io.read_point_vectors(mesh, REST_ATTRIBUTE)
     if rest is None:
         return shape_keys.reference_positions(obj)
+    if REST_TOPOLOGY_KEY not in mesh:
+        # The attribute without the record of its mesh: Join (Ctrl-J) merges a
+        # bound mesh's attributes into one that never stored a rest shape.
+        raise DeformError(
+            f"'{obj.name}' carries a Laplace rest shape it never stored (joined from a bound "
+            "mesh?): Unbind clears it, then Bind"
+        )
     if mesh.get(REST_TOPOLOGY_KEY) != mesh_io.topology_signature(mesh):
         raise DeformError(
             f"the vertices or faces of '{obj.name}' changed since its rest shape was stored: "
