@@ -4,23 +4,22 @@ Positions go through the ``position`` attribute, about 100× faster than
 ``vertices.foreach_set("co", …)`` on large meshes. Quads and n-gons are solved
 on their loop triangles; the mesh keeps its own faces.
 
-Vertex-group membership has no ``foreach_get``: ``vertex_group_weights``
-evaluates a temporary object that shares the mesh and carries one Geometry
-Nodes modifier, which copies the group into a float point attribute of the
-evaluated mesh, and reads that attribute in one call. Nothing is left behind,
-and the user's object and its modifier stack are not touched.
+Vertex-group weights have no ``foreach_get``: ``vertex_groups_weights`` reads
+the deform-weight layer of a ``bmesh`` copy of the mesh, by group index, so a
+group is read as itself whatever its name, and no object, modifier or node
+tree is created (a temporary object linked to the scene and removed again left
+a stale view-layer entry behind).
 """
 
 import functools
 import hashlib
+import operator
 
-import bpy
+import bpy  # noqa: F401  (Blender's own modules, bmesh among them, load with it)
 import numpy as np
 
-from .guard import handlers_paused
-
-# Name of the attribute the helper node tree writes on the evaluated copy only.
-_GROUP_WEIGHT_ATTRIBUTE = "laplace_group_weight"
+# isort: split
+import bmesh
 
 
 def read_positions(mesh):
@@ -188,7 +187,7 @@ def vertex_group_indices(obj, name):
 
 
 def vertex_groups_indices(obj, names):
-    """``vertex_group_indices`` for several groups, read in one evaluation."""
+    """``vertex_group_indices`` for several groups, from one read of the mesh."""
     return [
         np.flatnonzero(weights > 0).astype(np.int64)
         for weights in vertex_groups_weights(obj, names)
@@ -196,37 +195,42 @@ def vertex_groups_indices(obj, names):
 
 
 def vertex_groups_weights(obj, names):
-    """The (len(names), n) float32 weights of several vertex groups, read in one evaluation."""
+    """The (len(names), n) float32 weights of several vertex groups, from one read of the mesh.
+
+    Reads the mesh's deform-weight layer through a ``bmesh`` copy of the
+    Object-Mode data, by group index: a group named like an attribute
+    (``UVMap``, ``position``, ``sharp_face``) is still read as the group, where
+    the name lookup of Geometry Nodes would find the attribute. Nothing is
+    added to the file or the scene. The layer has no ``foreach_get``, so each
+    vertex's weights are gathered by ``map`` over C-level getters, with no
+    Python code run per vertex (about 0.1 s for 100k vertices).
+
+    Raises
+    ------
+    TypeError when `obj` is not a mesh object; KeyError when a group is missing.
+    """
     if obj.type != "MESH":
         raise TypeError(f"object {obj.name!r} is a {obj.type}, not a mesh")
     for name in names:
         if name not in obj.vertex_groups:
             raise KeyError(f"object {obj.name!r} has no vertex group {name!r}")
-    mesh = obj.data
-    vertex_count = len(mesh.vertices)
+    vertex_count = len(obj.data.vertices)
     weights = np.zeros((len(names), vertex_count), dtype=np.float32)
     if vertex_count == 0 or not names:
         return weights
-    tree = _group_reader_tree(names)
-    # Vertex group names live on the mesh, so an object sharing the mesh sees them.
-    helper = bpy.data.objects.new(".laplace_group_reader", mesh)
+    copy = bmesh.new()
     try:
-        modifier = helper.modifiers.new("read groups", "NODES")
-        modifier.node_group = tree
-        with handlers_paused():
-            bpy.context.scene.collection.objects.link(helper)
-            depsgraph = bpy.context.evaluated_depsgraph_get()
-            depsgraph.update()
-            evaluated = helper.evaluated_get(depsgraph).data
-            if len(evaluated.vertices) != vertex_count:
-                raise RuntimeError("evaluating the vertex groups changed the vertex count")
-            for number, row in enumerate(weights):
-                attribute = evaluated.attributes[_group_weight_attribute(number)]
-                attribute.data.foreach_get("value", row)
+        copy.from_mesh(obj.data)
+        layer = copy.verts.layers.deform.active
+        if layer is None:  # no vertex was ever assigned to a group
+            return weights
+        # One dict-like {group index: weight} per vertex, in vertex order.
+        deform_weights = list(map(operator.itemgetter(layer), copy.verts))
+        for row, name in zip(weights, names, strict=True):
+            weight_of = operator.methodcaller("get", obj.vertex_groups[name].index, 0.0)
+            row[:] = np.fromiter(map(weight_of, deform_weights), np.float32, vertex_count)
     finally:
-        with handlers_paused():
-            bpy.data.objects.remove(helper)
-            bpy.data.node_groups.remove(tree)
+        copy.free()
     return weights
 
 
@@ -247,33 +251,3 @@ def set_vertex_group(obj, name, indices, weight=1.0):
     if len(indices):
         group.add(indices.tolist(), float(weight), "REPLACE")
     return group
-
-
-def _group_weight_attribute(number):
-    return f"{_GROUP_WEIGHT_ATTRIBUTE}_{number}"
-
-
-def _group_reader_tree(group_names):
-    """A Geometry Nodes tree storing each vertex group as a float point attribute.
-
-    Group ``group_names[k]`` is stored as ``laplace_group_weight_k``, by a chain
-    of Store Named Attribute nodes.
-    """
-    tree = bpy.data.node_groups.new(".laplace_group_reader", "GeometryNodeTree")
-    tree.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
-    tree.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
-    geometry = tree.nodes.new("NodeGroupInput").outputs[0]
-    for number, group_name in enumerate(group_names):
-        # Geometry Nodes sees vertex groups as float point attributes of the same name.
-        read = tree.nodes.new("GeometryNodeInputNamedAttribute")
-        read.data_type = "FLOAT"
-        read.inputs["Name"].default_value = group_name
-        store = tree.nodes.new("GeometryNodeStoreNamedAttribute")
-        store.data_type = "FLOAT"
-        store.domain = "POINT"
-        store.inputs["Name"].default_value = _group_weight_attribute(number)
-        tree.links.new(geometry, store.inputs["Geometry"])
-        tree.links.new(read.outputs["Attribute"], store.inputs["Value"])
-        geometry = store.outputs["Geometry"]
-    tree.links.new(geometry, tree.nodes.new("NodeGroupOutput").inputs[0])
-    return tree

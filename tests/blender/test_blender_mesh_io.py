@@ -69,6 +69,27 @@ def test_missing_vertex_group_raises_key_error_naming_it(grid):
         mesh_io.vertex_group_indices(grid, "missing")
 
 
+def test_groups_read_in_edit_mode_are_the_object_mode_data(grid):
+    grid.vertex_groups.new(name="tip").add([3, 7], 1.0, "REPLACE")
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        np.testing.assert_array_equal(mesh_io.vertex_group_indices(grid, "tip"), [3, 7])
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+
+
+def test_reading_groups_of_a_scenes_only_object_leaves_the_view_layer_whole(empty_scene):
+    # A helper object linked and removed again left a dangling view-layer entry.
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=4, y_subdivisions=4)
+    only = bpy.context.object
+    mesh_io.set_vertex_group(only, "tip", [1, 2])
+
+    np.testing.assert_array_equal(mesh_io.vertex_group_indices(only, "tip"), [1, 2])
+
+    assert list(bpy.context.view_layer.objects) == [only]
+    assert list(bpy.data.objects) == [only]
+
+
 def test_set_vertex_group_creates_then_replaces_membership(grid):
     mesh_io.set_vertex_group(grid, "handle", np.array([4, 9, 11]))
     np.testing.assert_array_equal(mesh_io.vertex_group_indices(grid, "handle"), [4, 9, 11])

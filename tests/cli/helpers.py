@@ -46,28 +46,65 @@ def blender_mesh(path, object_name="", scratch=None):
 
 
 _BLEND_WRITER = """
-import sys, numpy as np, bpy
+import sys, numpy as np, bpy, bmesh
 from laplace_addon.blender import mesh_io
-obj_path, blend_path = sys.argv[1:3]
+obj_path, blend_path, flags = sys.argv[1:4]
 bpy.ops.wm.read_factory_settings(use_empty=True)
 data = np.load(obj_path)
 mesh = bpy.data.meshes.new('tube')
 mesh.from_pydata(data['vertices'].tolist(), [], data['faces'].tolist())
+# Attributes whose names vertex groups may share: a UV map, a face flag.
+mesh.uv_layers.new(name='UVMap')
+if 'sharp_face' not in mesh.attributes:
+    mesh.attributes.new('sharp_face', 'BOOLEAN', 'FACE')
 obj = bpy.data.objects.new('Tube', mesh)
 bpy.context.scene.collection.objects.link(obj)
-other = bpy.data.objects.new('Other', bpy.data.meshes.new('other'))
-bpy.context.scene.collection.objects.link(other)
-for name in ('fixed', 'tip', 'empty'):
-    indices = data[name] if name in data else []
-    mesh_io.set_vertex_group(obj, name, indices)
+if 'other' in flags:
+    other = bpy.data.objects.new('Other', bpy.data.meshes.new('other'))
+    bpy.context.scene.collection.objects.link(other)
+names = [name for name in data.files if name not in ('vertices', 'faces', 'edit_lift')] + ['empty']
+if 'edit' in flags:
+    # Groups made and filled, and every vertex moved, in Edit Mode: the file holds
+    # what the save flushed from the edit mesh.
+    for name in names:
+        obj.vertex_groups.new(name=name)
+    bpy.context.view_layer.objects.active = obj
+    bpy.ops.object.mode_set(mode='EDIT')
+    edit = bmesh.from_edit_mesh(mesh)
+    deform = edit.verts.layers.deform.verify()
+    edit.verts.ensure_lookup_table()
+    for name in names[:-1]:
+        for index in data[name].tolist():
+            edit.verts[index][deform][obj.vertex_groups[name].index] = 1.0
+    for vertex in edit.verts:
+        vertex.co.z += float(data['edit_lift'])
+    bmesh.update_edit_mesh(mesh)
+else:
+    for name in names:
+        mesh_io.set_vertex_group(obj, name, data[name] if name in data else [])
 bpy.ops.wm.save_as_mainfile(filepath=blend_path)
 """
 
 
-def write_blend(path, vertices, faces, groups):
-    """A .blend with mesh object 'Tube' (vertex groups `groups` plus an empty one) and 'Other'."""
+def write_blend(path, vertices, faces, groups, other_object=True, edit_lift=None):
+    """A .blend with mesh object 'Tube' (vertex groups `groups` plus an empty one) and 'Other'.
+
+    The mesh has a UV map 'UVMap' and a face attribute 'sharp_face'. Without
+    `other_object` 'Tube' is the file's only object. With `edit_lift` the file is
+    saved in Edit Mode, its groups filled and every vertex lifted by `edit_lift`
+    in z in Edit Mode (so only the save's flush puts them in the mesh data).
+    """
     data = Path(path).with_suffix(".npz")
-    np.savez(data, vertices=vertices, faces=faces, **groups)
-    result = run_python("-c", _BLEND_WRITER, data, path)
+    extra = {} if edit_lift is None else {"edit_lift": edit_lift}
+    np.savez(data, vertices=vertices, faces=faces, **groups, **extra)
+    flags = (
+        ",".join(
+            flag
+            for flag, wanted in (("other", other_object), ("edit", edit_lift is not None))
+            if wanted
+        )
+        or "none"
+    )
+    result = run_python("-c", _BLEND_WRITER, data, path, flags)
     assert result.returncode == 0, result.stderr[-2000:]
     return path
