@@ -4,7 +4,10 @@ import bpy
 import numpy as np
 import pytest
 
-from laplace_addon.blender import mesh_io
+from laplace_addon.blender import api, mesh_io, stored
+from laplace_addon.blender.roles import ROLE_ANCHOR, ROLE_FIRST_HANDLE
+
+from .conftest import make_strip, set_up_handles
 
 
 def test_vertex_group_indices_returns_members_with_positive_weight(grid):
@@ -69,6 +72,29 @@ def test_missing_vertex_group_raises_key_error_naming_it(grid):
         mesh_io.vertex_group_indices(grid, "missing")
 
 
+# Names that are also attributes of the grid: built-in ones, its UV map, a face flag.
+ATTRIBUTE_NAMES = ["position", "UVMap", "sharp_face", ".corner_vert"]
+
+
+def test_groups_named_like_attributes_are_read_as_the_groups(grid):
+    mesh = grid.data
+    if "sharp_face" not in mesh.attributes:
+        mesh.attributes.new("sharp_face", "BOOLEAN", "FACE")
+    assert all(name in mesh.attributes for name in ATTRIBUTE_NAMES)
+    members = {name: np.arange(number, 121, 17) for number, name in enumerate(ATTRIBUTE_NAMES)}
+    for name, indices in members.items():
+        grid.vertex_groups.new(name=name).add(indices.tolist(), 1.0, "REPLACE")
+    grid.vertex_groups["UVMap"].add([100], 0.5, "REPLACE")
+
+    read = mesh_io.vertex_groups_indices(grid, ATTRIBUTE_NAMES)
+
+    for name, indices in zip(ATTRIBUTE_NAMES, read, strict=True):
+        expected = np.union1d(members[name], [100] if name == "UVMap" else [])
+        np.testing.assert_array_equal(indices, expected, err_msg=name)
+    weights = mesh_io.vertex_group_weights(grid, "UVMap")
+    assert weights[100] == np.float32(0.5) and weights[0] == 0.0
+
+
 def test_groups_read_in_edit_mode_are_the_object_mode_data(grid):
     grid.vertex_groups.new(name="tip").add([3, 7], 1.0, "REPLACE")
     bpy.ops.object.mode_set(mode="EDIT")
@@ -88,6 +114,26 @@ def test_reading_groups_of_a_scenes_only_object_leaves_the_view_layer_whole(empt
 
     assert list(bpy.context.view_layer.objects) == [only]
     assert list(bpy.data.objects) == [only]
+
+
+def test_bind_anchors_only_the_members_of_a_group_named_like_an_attribute(addon):
+    strip = make_strip()
+    assert "UVMap" in strip.data.attributes and "position" in strip.data.attributes
+    fixed = mesh_io.vertex_group_indices(strip, "fixed")
+    tip = mesh_io.vertex_group_indices(strip, "tip")
+    set_up_handles(strip, method="lse")
+    strip.vertex_groups["fixed"].name = "UVMap"
+    strip.vertex_groups["tip"].name = "position"
+    settings = strip.laplace_deform
+    settings.anchor_group = "UVMap"
+    settings.handles[0].vertex_group = "position"
+
+    report = api.bind(strip)
+
+    assert report["unknowns"] == len(strip.data.vertices) - len(fixed) - len(tip)
+    roles = stored.read(strip).roles
+    np.testing.assert_array_equal(np.flatnonzero(roles == ROLE_ANCHOR), fixed)
+    np.testing.assert_array_equal(np.flatnonzero(roles == ROLE_FIRST_HANDLE), tip)
 
 
 def test_set_vertex_group_creates_then_replaces_membership(grid):

@@ -5,6 +5,8 @@ a file saved in Edit Mode. Each run's output is compared with the engine's
 result on the float32 positions Blender stores.
 """
 
+import json
+
 import numpy as np
 import pytest
 
@@ -59,4 +61,33 @@ def test_a_blend_whose_only_object_is_the_mesh(tmp_path, rings, suffix):
     assert result.stderr == "" and len(result.stdout.splitlines()) == 1
     deformed, _ = blender_mesh(output, "Tube" if suffix == ".blend" else "")
     expected = engine_result(vertices, faces, index[0], [(index[-1], np.identity(3), [0, 0, 1])])
+    np.testing.assert_allclose(deformed, expected, atol=1e-5)
+
+
+def test_groups_named_like_attributes_are_read_as_the_groups(tmp_path, rings):
+    # The mesh has a UV map 'UVMap', built-in 'position' and a face attribute 'sharp_face'.
+    vertices, faces, index = rings
+    groups = {"UVMap": index[0], "position": index[-1], "sharp_face": index[8]}
+    scene = write_blend(tmp_path / "named.blend", vertices, faces, groups)
+    output = tmp_path / "out.blend"
+
+    result = ok(
+        run_cli(scene, "--object", "Tube", "--anchors", "UVMap", "--handle", "position",
+                "--rotate", "z", "40", "--handle", "sharp_face", "--scale", "0.5",
+                "--method", "lse", "--json", "-o", output)
+    )  # fmt: skip
+
+    report = json.loads(result.stdout)
+    assert report["anchor_vertices"] == len(index[0])
+    assert report["handle_vertices"] == len(index[-1]) + len(index[8])
+    expected = engine_result(
+        vertices,
+        faces,
+        index[0],
+        [
+            (index[-1], transforms.rotation(transforms.axis_vector("z"), 40), [0, 0, 0]),
+            (index[8], 0.5 * np.identity(3), [0, 0, 0]),
+        ],
+    )
+    deformed, _ = blender_mesh(output, "Tube")
     np.testing.assert_allclose(deformed, expected, atol=1e-5)
