@@ -44,6 +44,21 @@ def y_up_to_blender(positions):
     return np.stack([positions[:, 0], -positions[:, 2], positions[:, 1]], axis=1)
 
 
+def _leave_edit_modes(bpy):
+    """Bring every object of the opened file that is in another mode to Object Mode.
+
+    A file saved in Edit Mode opens in it. Its mesh data are what the save
+    flushed from the edit mesh, so they are the file's shape; but while the
+    edit mesh exists, ``mesh.attributes`` lists its layers instead, and saving
+    flushes it over any position written to the mesh. Leaving Edit Mode
+    writes the edit mesh back unchanged and drops it.
+    """
+    for obj in bpy.context.view_layer.objects:
+        if obj.mode != "OBJECT":
+            with bpy.context.temp_override(active_object=obj, object=obj):
+                bpy.ops.object.mode_set(mode="OBJECT")
+
+
 class MeshSource:
     """A deformable mesh read from a file: rest positions, triangles, and where it came from.
 
@@ -85,6 +100,7 @@ class MeshSource:
             with quiet_output():
                 if self.format == ".blend":
                     bpy.ops.wm.open_mainfile(filepath=str(self.path), load_ui=False)
+                    _leave_edit_modes(bpy)
                 else:
                     bpy.ops.wm.read_factory_settings(use_empty=True)
                     if self.format == ".obj":
@@ -134,6 +150,11 @@ class MeshSource:
         else:
             names = ", ".join(sorted(o.name for o in meshes))
             raise MeshFileError(f"{self.path}: several meshes ({names}); choose one with --object")
+        if obj.data.is_editmode:
+            raise MeshFileError(
+                f"{self.path}: object {obj.name!r} stays in Edit Mode: open the file in Blender, "
+                "switch to Object Mode and save it"
+            )
         if obj.data.shape_keys is not None:
             raise MeshFileError(
                 f"{self.path}: object {obj.name!r} has shape keys, which would override the "

@@ -91,3 +91,30 @@ def test_groups_named_like_attributes_are_read_as_the_groups(tmp_path, rings):
     )
     deformed, _ = blender_mesh(output, "Tube")
     np.testing.assert_allclose(deformed, expected, atol=1e-5)
+
+
+@pytest.mark.parametrize("suffix", [".blend", ".ply"])
+def test_a_blend_saved_in_edit_mode_is_read_as_saved(tmp_path, rings, suffix):
+    # Groups filled and vertices lifted in Edit Mode: only the save's flush put them in the file.
+    vertices, faces, index = rings
+    lift = 0.25
+    scene = write_blend(
+        tmp_path / "edit.blend", vertices, faces, {"fixed": index[0], "tip": index[-1]},
+        edit_lift=lift,
+    )  # fmt: skip
+    output = tmp_path / f"out{suffix}"
+
+    result = ok(
+        run_cli(scene, "--object", "Tube", "--anchors", "fixed", "--handle", "tip",
+                "--rotate", "x", "20", "--method", "lse", "--json", "-o", output)
+    )  # fmt: skip
+
+    report = json.loads(result.stdout)
+    assert (report["anchor_vertices"], report["handle_vertices"]) == (len(index[0]), len(index[-1]))
+    saved = vertices + np.array([0.0, 0.0, lift])
+    expected = engine_result(
+        saved, faces, index[0], [(index[-1], transforms.rotation([1.0, 0.0, 0.0], 20), [0, 0, 0])]
+    )
+    # A .blend output left in Edit Mode would be saved with the edit mesh's (rest) positions.
+    deformed, _ = blender_mesh(output, "Tube" if suffix == ".blend" else "")
+    np.testing.assert_allclose(deformed, expected, atol=1e-5)
