@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io import obj_text
+from ..io import obj_text, ply_vertices
 from ..io.console import quiet_output
 
 
@@ -42,6 +42,24 @@ def y_up_to_blender(positions):
     """(n, 3) Y-up file coordinates (x, y, z) in Blender's Z-up frame: (x, −z, y)."""
     positions = np.asarray(positions, dtype=np.float64)
     return np.stack([positions[:, 0], -positions[:, 2], positions[:, 1]], axis=1)
+
+
+def _check_ply_vertices(path):
+    """Raise ``MeshFileError`` unless every coordinate in the PLY file `path` is finite.
+
+    Blender's importer reads NaN and infinity as 0, so the file is read again
+    here (``ply_vertices``): NaN is refused in a PLY as in an OBJ.
+    """
+    try:
+        positions = ply_vertices.read_ply_positions(path)
+    except ply_vertices.PlyError as error:
+        raise MeshFileError(str(error)) from None
+    bad = np.flatnonzero(~np.isfinite(positions).all(axis=1))
+    if len(bad):
+        raise MeshFileError(
+            f"{path}: {len(bad)} of {len(positions)} vertices have a NaN or infinite coordinate "
+            f"(first: vertex {int(bad[0])}), which Blender's importer would read as 0"
+        )
 
 
 def _leave_edit_modes(bpy):
@@ -88,6 +106,8 @@ class MeshSource:
 
             self.vertices = mesh_io.read_positions(mesh)
             self.triangles = mesh_io.loop_triangles(mesh)
+            if self.format == ".ply":
+                _check_ply_vertices(self.path)
         if len(self.triangles) == 0:
             raise MeshFileError(f"{self.path}: the mesh has no faces")
 
