@@ -1,5 +1,6 @@
 """Writes that fail, readers that leave, numbers that overflow: nothing lost, one stderr line."""
 
+import os
 import resource
 import signal
 import subprocess
@@ -8,6 +9,7 @@ import sys
 import pytest
 
 from laplace_addon.cli import main as cli_main
+from laplace_addon.cli.mesh_files import MeshSource
 from tests.subprocesses import REPOSITORY
 
 from .helpers import obj_bytes, run_cli
@@ -66,6 +68,54 @@ def test_a_failed_rename_puts_back_what_was_replaced(tube_case, monkeypatch, cap
     code = cli_main.main(["deform", *map(str, arguments)])
     assert code == 3
     assert "nothing written" in capsys.readouterr().err
+    assert (out / "tube.obj").read_bytes() == b"old first\n"
+    assert (out / "second.obj").read_bytes() == b"old second\n"
+    no_files_but(out, "tube.obj", "second.obj")
+
+
+@pytest.mark.parametrize("phase", ["writing", "renaming"])
+def test_ctrl_c_during_the_write_is_one_line_exit_130_and_nothing_written(
+    tube_case, monkeypatch, capsys, phase
+):
+    # A real SIGINT, sent by the process to itself in the middle of the batch's second
+    # output: while it is half written, or after the first output was put in place.
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    case = tube_case
+    out = case["dir"] / "out"
+    out.mkdir()
+    second = case["dir"] / "second.obj"
+    second.write_bytes(case["mesh"].read_bytes())
+    (out / "tube.obj").write_bytes(b"old first\n")
+    (out / "second.obj").write_bytes(b"old second\n")
+    real_write, real_replace = MeshSource.write, cli_main.os.replace
+    writes, moves = [], []
+
+    def write(source, positions, path, y_up=False):
+        writes.append(path)
+        if phase == "writing" and len(writes) == 2:
+            path.write_bytes(b"v 0 0 0\n")  # a part of the file is on disk
+            os.kill(os.getpid(), signal.SIGINT)
+        real_write(source, positions, path, y_up=y_up)
+
+    def replace(source, target):
+        moves.append(target)
+        # Moves: first output aside, first into place, second output aside, second into place.
+        if phase == "renaming" and len(moves) == 4:
+            os.kill(os.getpid(), signal.SIGINT)
+        real_replace(source, target)
+
+    monkeypatch.setattr(MeshSource, "write", write)
+    monkeypatch.setattr(cli_main.os, "replace", replace)
+    arguments = [case["mesh"], second, "-o", f"{out}/", *motion(case)]
+
+    code = cli_main.main(["deform", *map(str, arguments)])
+
+    captured = capsys.readouterr()
+    assert code == 130
+    assert captured.err == "laplace: error: interrupted; nothing written\n"
+    assert captured.out == ""
+    # Renaming: the interrupted fourth move, then the two replaced files put back.
+    assert len(writes) == 2 and len(moves) == (6 if phase == "renaming" else 0)
     assert (out / "tube.obj").read_bytes() == b"old first\n"
     assert (out / "second.obj").read_bytes() == b"old second\n"
     no_files_but(out, "tube.obj", "second.obj")
