@@ -83,6 +83,30 @@ def shown_positions(obj):
     return read_key(key) if key is not None else reference_positions(obj)
 
 
+def blended_positions(obj, depsgraph):
+    """(n, 3) float64: the shape keys' blend as Blender shows it, before any modifier.
+
+    The keys' mix (values, vertex-group masks, mutes) is what the depsgraph
+    evaluates; the object's modifiers are switched off for that evaluation and
+    back on after it, so the vertices keep their count and order.
+    """
+    switched = [modifier for modifier in obj.modifiers if modifier.show_viewport]
+    for modifier in switched:
+        modifier.show_viewport = False
+    try:
+        depsgraph.update()
+        evaluated = obj.evaluated_get(depsgraph)
+        mesh = evaluated.to_mesh()
+        try:
+            return mesh_io.read_positions(mesh)
+        finally:
+            evaluated.to_mesh_clear()
+    finally:
+        for modifier in switched:
+            modifier.show_viewport = True
+        depsgraph.update()
+
+
 def check_reference(obj):
     """Raise ``ValueError`` when the Laplace key has become the reference key (Basis deleted)."""
     keys = obj.data.shape_keys

@@ -101,11 +101,12 @@ class MeshSource:
             self.triangles = self.obj.triangles()
         else:
             self._load_blender()
-            mesh = self.blender_object().data
-            from ..blender import mesh_io
+            obj = self.blender_object()
+            from ..blender import mesh_io, shape_keys
 
-            self.vertices = mesh_io.read_positions(mesh)
-            self.triangles = mesh_io.loop_triangles(mesh)
+            # A mesh with shape keys deforms from its Basis, as in Blender.
+            self.vertices = shape_keys.reference_positions(obj)
+            self.triangles = mesh_io.loop_triangles(obj.data)
             if self.format == ".ply":
                 _check_ply_vertices(self.path)
         if len(self.triangles) == 0:
@@ -175,11 +176,6 @@ class MeshSource:
                 f"{self.path}: object {obj.name!r} stays in Edit Mode: open the file in Blender, "
                 "switch to Object Mode and save it"
             )
-        if obj.data.shape_keys is not None:
-            raise MeshFileError(
-                f"{self.path}: object {obj.name!r} has shape keys, which would override the "
-                "deformed positions; apply or remove them first"
-            )
         return obj.name
 
     def blender_object(self):
@@ -224,9 +220,16 @@ class MeshSource:
             return
         bpy = _bpy()
         obj = self.blender_object()
-        from ..blender import mesh_io
+        from ..blender import mesh_io, shape_keys
 
-        mesh_io.write_positions(obj.data, positions)
+        # Into the "Laplace" shape key for a mesh with keys (the others blend on
+        # top, as the extension does), else into the vertex positions.
+        shape_keys.write(obj, positions)
+        if target != ".blend" and obj.data.shape_keys is not None:
+            # Exporters read the vertex positions, not the keys: give them the blend
+            # Blender shows (this session is never saved).
+            blended = shape_keys.blended_positions(obj, bpy.context.evaluated_depsgraph_get())
+            mesh_io.write_positions(obj.data, blended)
         for other in bpy.context.view_layer.objects:
             other.select_set(False)
         obj.select_set(True)

@@ -82,17 +82,24 @@ if 'edit' in flags:
 else:
     for name in names:
         mesh_io.set_vertex_group(obj, name, data[name] if name in data else [])
+if 'keys' in flags:
+    obj.shape_key_add(name='Basis', from_mix=False)
+    widen = obj.shape_key_add(name='Widen', from_mix=False)
+    widen.data.foreach_set('co', (data['vertices'] + [0.4, 0.0, 0.0]).ravel().astype(np.float32))
+    widen.value = 0.5
 bpy.ops.wm.save_as_mainfile(filepath=blend_path)
 """
 
 
-def write_blend(path, vertices, faces, groups, other_object=True, edit_lift=None):
+def write_blend(path, vertices, faces, groups, other_object=True, edit_lift=None, shape_keys=False):
     """A .blend with mesh object 'Tube' (vertex groups `groups` plus an empty one) and 'Other'.
 
     The mesh has a UV map 'UVMap' and a face attribute 'sharp_face'. Without
     `other_object` 'Tube' is the file's only object. With `edit_lift` the file is
     saved in Edit Mode, its groups filled and every vertex lifted by `edit_lift`
     in z in Edit Mode (so only the save's flush puts them in the mesh data).
+    With `shape_keys` the mesh has a Basis and a key 'Widen' at value 0.5 that
+    moves every vertex by +0.4 in x.
     """
     data = Path(path).with_suffix(".npz")
     extra = {} if edit_lift is None else {"edit_lift": edit_lift}
@@ -100,7 +107,11 @@ def write_blend(path, vertices, faces, groups, other_object=True, edit_lift=None
     flags = (
         ",".join(
             flag
-            for flag, wanted in (("other", other_object), ("edit", edit_lift is not None))
+            for flag, wanted in (
+                ("other", other_object),
+                ("edit", edit_lift is not None),
+                ("keys", shape_keys),
+            )
             if wanted
         )
         or "none"

@@ -474,3 +474,47 @@ def test_y_up_converts_only_where_a_mesh_file_meets_a_blend(tube_case):
                                rest[index[-1]], atol=1e-5)  # fmt: skip
     np.testing.assert_allclose(read_obj_vertices(folder / "back.obj")[index[0]],
                                rest[index[0]], atol=1e-5)  # fmt: skip
+
+
+_SHAPE_KEY_READER = """
+import sys, numpy as np, bpy
+bpy.ops.wm.open_mainfile(filepath=sys.argv[1])
+keys = bpy.data.objects['Tube'].data.shape_keys
+out = {}
+for block in keys.key_blocks:
+    co = np.empty(3 * len(block.data), dtype=np.float32)
+    block.data.foreach_get('co', co)
+    out[block.name] = co.reshape(-1, 3)
+    out[block.name + '.value'] = block.value
+    out[block.name + '.relative'] = block.relative_key.name
+np.savez(sys.argv[2], **out)
+"""
+
+
+def test_blend_with_shape_keys_deforms_the_basis_into_a_laplace_key(tube_case):
+    """As in Blender: the Basis is the rest shape, the result a key of its own, others on top."""
+    case = tube_case
+    rest, index = case["vertices"], case["index"]
+    blend = write_blend(
+        case["dir"] / "keyed.blend", rest, case["faces"],
+        {"fixed": index[0], "tip": index[-1]}, shape_keys=True,
+    )  # fmt: skip
+    selection = ["--anchors", "fixed", "--handle", "tip", "--translate", "0", "0", "1.5"]
+    output = case["dir"] / "keyed-out.blend"
+    ok(run_cli(blend, "--object", "Tube", "-o", output, "--method", "naive", *selection))
+    keys = case["dir"] / "keys.npz"
+    result = run_python("-c", _SHAPE_KEY_READER, output, keys)
+    assert result.returncode == 0, result.stderr[-2000:]
+    keys = np.load(keys)
+    np.testing.assert_allclose(keys["Basis"], rest, atol=1e-6)
+    np.testing.assert_allclose(keys["Widen"], rest + np.array([0.4, 0.0, 0.0]), atol=1e-6)
+    assert float(keys["Widen.value"]) == 0.5
+    assert float(keys["Laplace.value"]) == 1.0 and str(keys["Laplace.relative"]) == "Basis"
+    np.testing.assert_allclose(keys["Laplace"][index[-1]], rest[index[-1]] + [0, 0, 1.5], atol=1e-5)
+    np.testing.assert_allclose(keys["Laplace"][index[0]], rest[index[0]], atol=1e-6)
+
+    # A mesh file gets what Blender shows: the edit with the other keys blended on top.
+    exported = case["dir"] / "keyed-out.obj"
+    ok(run_cli(blend, "--object", "Tube", "-o", exported, "--method", "naive", *selection))
+    shown = read_obj_vertices(exported)
+    np.testing.assert_allclose(shown, keys["Laplace"] + [0.2, 0.0, 0.0], atol=1e-5)
