@@ -73,12 +73,17 @@ class LAPLACE_UL_handles(bpy.types.UIList):
         row.label(text="", icon="EMPTY_AXIS" if item.empty is not None else "ERROR")
 
 
-class LAPLACE_PT_deform(bpy.types.Panel):
-    bl_label = "Laplacian Deform"
-    bl_idname = "LAPLACE_PT_deform"
+class _SidebarPanel:
+    """Where every Laplace panel lives: the 3D View's sidebar, tab Laplace."""
+
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
     bl_category = "Laplace"
+
+
+class LAPLACE_PT_deform(_SidebarPanel, bpy.types.Panel):
+    bl_label = "Laplacian Deform"
+    bl_idname = "LAPLACE_PT_deform"
 
     @classmethod
     def poll(cls, context):
@@ -154,14 +159,11 @@ class LAPLACE_PT_deform(bpy.types.Panel):
         _draw_state(layout, context, obj)
 
 
-class LAPLACE_PT_arap(bpy.types.Panel):
+class LAPLACE_PT_arap(_SidebarPanel, bpy.types.Panel):
     """The ARAP settings, for an active mesh whose method is ARAP."""
 
     bl_label = "ARAP"
     bl_idname = "LAPLACE_PT_arap"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Laplace"
     bl_parent_id = "LAPLACE_PT_deform"
 
     @classmethod
@@ -185,14 +187,11 @@ class LAPLACE_PT_arap(bpy.types.Panel):
         weights_row.prop(settings, "keep_negative_weights")
 
 
-class LAPLACE_PT_symmetry(bpy.types.Panel):
+class LAPLACE_PT_symmetry(_SidebarPanel, bpy.types.Panel):
     """Mirror symmetry, switched on in the header, for an active mesh."""
 
     bl_label = "Symmetry"
     bl_idname = "LAPLACE_PT_symmetry"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Laplace"
     bl_parent_id = "LAPLACE_PT_deform"
     bl_options = {"DEFAULT_CLOSED"}
 
