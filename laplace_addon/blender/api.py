@@ -115,7 +115,7 @@ def deform_object(
     iterations, tolerance : ARAP's iteration cap and relative energy tolerance
     keep_negative_weights : ARAP with cotangent weights: keep the negative
         weights of obtuse triangles as libigl does instead of raising them to zero
-    backend : "auto" | "cholmod" | "superlu", or None for the add-on preferences
+    backend : "auto" | "supernodal" | "cholmod" | "superlu", or None for the add-on preferences
     lse_solver : "auto" | "direct" | "iterative" (``lse`` only), or None for the
         add-on preferences
 

@@ -18,7 +18,15 @@ _SUBPACKAGE = __package__.rpartition(".")[0]  # ….laplace_addon
 ADDON_PACKAGE = _SUBPACKAGE.rpartition(".")[0] or _SUBPACKAGE
 
 _BACKEND_ITEMS = {
-    "auto": ("Automatic", "CHOLMOD when available, SuperLU otherwise"),
+    "auto": (
+        "Automatic",
+        "Per system: Supernodal for Naive binds (their updates need no solve), CHOLMOD "
+        "where solves repeat (ARAP, LSE), SuperLU when neither is installed",
+    ),
+    "supernodal": (
+        "Supernodal",
+        "CHOLMOD's supernodal Cholesky (cvxopt): the fastest binds, slower repeated solves",
+    ),
     "cholmod": ("CHOLMOD", "Sparse Cholesky (cholespy): the fastest solves"),
     "superlu": ("SuperLU", "SciPy's sparse LU, always available"),
 }

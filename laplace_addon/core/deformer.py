@@ -65,7 +65,9 @@ class DeformerStats:
     ``lse_solver`` is "direct" or "iterative" for ``lse`` (empty otherwise);
     ``bind_cg_iterations`` and ``cg_iterations`` are the conjugate-gradient
     iterations of the iterative solver's bind (its affine responses) and of the
-    latest ``deform`` (0 when it needed no solve).
+    latest ``deform`` (0 when it needed no solve). ``backend`` names the
+    backends the bind's factorizations used, joined by "+" in the order they
+    were factored (e.g. "cholmod+supernodal").
     """
 
     method: str
@@ -117,7 +119,7 @@ class LaplacianDeformer:
     roi : optional int indices, the only vertices allowed to move (handles always may)
     constraints : "hard" (exact) | "soft" (penalty with `soft_weight`)
     soft_weight : float > 0, the weight w of the report's augmented rows
-    backend : "auto" | "cholmod" | "superlu"
+    backend : "auto" (chosen per system, solvers.py) | "supernodal" | "cholmod" | "superlu"
     max_iterations : int ≥ 1, ARAP local/global iterations per ``deform``
     tolerance : float ≥ 0, ARAP stops once the relative energy decrease is below it
     scale_correction : bool, ``lse`` only: restore each δ_i's rest length
@@ -199,13 +201,16 @@ class LaplacianDeformer:
             raise ValueError(
                 f"{len(both)} vertex/vertices are both anchor and handle (first: {int(both[0])})"
             )
-        self.backend = resolve_backend(options.backend)
+        # Resolved here so that a backend that is not installed fails before any
+        # work; "auto" is then chosen per system (systems.build_system).
+        self.backend = options.backend
+        resolved = resolve_backend(options.backend)
 
         self.stats = DeformerStats(
             method=options.method,
             weights=options.weights,
             constraints=options.constraints,
-            backend=self.backend,
+            backend=resolved,
             vertices=count,
             triangles=len(self.triangles),
             dropped_triangles=int(repeated.sum()),

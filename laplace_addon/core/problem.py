@@ -42,7 +42,8 @@ class Problem:
     keep_affine_responses : whether the solver precomputes its responses to
         the groups' affine maps (given, wanted and within the memory budget)
     options : DeformOptions
-    backend : str, the concrete sparse Cholesky backend ("cholmod" | "superlu")
+    backend : str, the sparse Cholesky backend asked for (solvers.BACKENDS; "auto"
+        is resolved per system by systems.build_system)
     """
 
     rest: np.ndarray

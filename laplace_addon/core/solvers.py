@@ -1,11 +1,16 @@
 """Sparse Cholesky backends behind one interface: factor once, solve many.
 
-    factorize(tril(A), backend) → Factorization,  Factorization.solve(B) = A⁻¹ B
+    factorize(tril(A), backend, solves) → Factorization,  Factorization.solve(B) = A⁻¹ B
 
 A is a symmetric positive definite (n, n) sparse matrix, given by its lower
 triangle only (half the memory while the factor is being built), and B an
 (n, k) block of right-hand sides, solved together (k = 3 for x, y, z).
 
+- ``supernodal``: CHOLMOD's supernodal Cholesky (BLAS-3 on dense supernodes)
+  through ``cvxopt.cholmod``, AMD ordering. Its factorizations are 6–10× faster
+  than ``cholmod``'s; its solves are not: cvxopt back-substitutes one column
+  at a time, each a full pass over L, so k right-hand sides cost k passes where
+  cholespy's cost ~1.3 (k = 3) to ~4 (k = 12).
 - ``cholmod``: CHOLMOD's Cholesky through ``cholespy`` [Nicolet et al.
   2021], given only the lower triangle. cholespy builds CHOLMOD's simplicial
   (left-looking, scalar) factorization with nested-dissection ordering; its
@@ -13,10 +18,35 @@ triangle only (half the memory while the factor is being built), and B an
 - ``superlu``: scipy's SuperLU, set up for SPD matrices (minimum-degree ordering
   on Aᵀ + A, no pivoting, symmetric mode), several times faster than its
   general-matrix defaults on Laplacian systems.
-- ``auto``: CHOLMOD when ``cholespy`` imports, SuperLU otherwise.
+- ``auto``: chosen per system by what dominates its use, ``solves``: "few"
+  (factored for a bind's responses, then rarely solved) takes ``supernodal``,
+  then ``cholmod``, then SuperLU; "many" (ARAP's global step, LSE's CG
+  preconditioner and scale correction) takes ``cholmod``, then ``supernodal``,
+  then SuperLU. No system is factored twice.
 
-``cholespy`` is imported on first use, not at module load, so that a missing or
-broken install only narrows the choice of backend.
+Measured (one process, 2 shared cores; cvxopt 1.3.3, cholespy 2.2.0), factor
+and solves of 1, 3 and 12 right-hand sides in ms:
+
+    system (unknowns)          cholmod factor · 1 · 3 · 12     supernodal factor · 1 · 3 · 12
+    L̄ᵀL̄, tube-50k (49.7k)      1449 · 17 · 22 ·  77             210 · 15 ·  44 · 218
+    L̄ᵀL̄, tube-100k (99.6k)     4020 · 37 · 49 · 187             683 · 45 · 146 · 506
+    L̄ᵀL̄, igea (124k)           5161 · 54 · 64 · 200            1059 · 47 · 179 · 898
+    L, igea (124k)              1202 · 26 · 36 · 130             334 · 22 ·  67 · 384
+
+(supernodal factor: cvxopt's symbolic + numeric + the conversion.) Alternatives
+measured and not kept: a geometric nested-dissection permutation of our own
+passed to ``cholmod.symbolic`` (16.3M against 18.0M entries in L at 100k,
+none fewer on igea; ordering 0.4–0.9 s, more than it saves); cvxopt's
+``spsolve`` with the block as a sparse matrix (100× slower); its simplicial
+mode (factor no faster than cholespy's). cvxopt's CHOLMOD has no METIS.
+
+Threads: cvxopt's OpenBLAS on Linux is built single-threaded
+(threadpoolctl: threading layer "disabled", 1 thread) and numpy's and
+scipy's own pools are untouched, so nothing is oversubscribed and nothing is
+set here.
+
+``cholespy`` and ``cvxopt`` are imported on first use, not at module load, so
+that a missing or broken install only narrows the choice of backend.
 """
 
 import contextlib
@@ -28,11 +58,17 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-BACKENDS = ("auto", "cholmod", "superlu")
+BACKENDS = ("auto", "supernodal", "cholmod", "superlu")
+SOLVES = ("few", "many")
+_AUTO_ORDER = {
+    "few": ("supernodal", "cholmod", "superlu"),
+    "many": ("cholmod", "supernodal", "superlu"),
+}
+_PACKAGES = {"supernodal": "cvxopt", "cholmod": "cholespy"}
 
 
 def cholmod_available():
-    """True when ``cholespy`` (CHOLMOD) can be imported."""
+    """True when ``cholespy`` (CHOLMOD, simplicial) can be imported."""
     try:
         import cholespy  # noqa: F401
     except ImportError:
@@ -40,15 +76,109 @@ def cholmod_available():
     return True
 
 
-def resolve_backend(backend):
-    """The concrete backend name that `backend` ("auto", "cholmod" or "superlu") means here."""
+def supernodal_available():
+    """True when ``cvxopt.cholmod`` (CHOLMOD, supernodal) can be imported."""
+    try:
+        import cvxopt.cholmod  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _available(name):
+    if name == "cholmod":
+        return cholmod_available()
+    if name == "supernodal":
+        return supernodal_available()
+    return True
+
+
+def resolve_backend(backend, solves="many"):
+    """The concrete backend that `backend` means here for a system used as `solves` says.
+
+    Parameters
+    ----------
+    backend : one of BACKENDS
+    solves : "few" | "many", what dominates the system's use (see the module docstring)
+
+    Raises
+    ------
+    ValueError for an unknown name, or a named backend whose package is not installed.
+    """
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}: expected one of {', '.join(BACKENDS)}")
+    if solves not in SOLVES:
+        raise ValueError(f"unknown solves {solves!r}: expected one of {', '.join(SOLVES)}")
     if backend == "auto":
-        return "cholmod" if cholmod_available() else "superlu"
-    if backend == "cholmod" and not cholmod_available():
-        raise ValueError("backend 'cholmod' needs the cholespy package, which is not installed")
+        return next(name for name in _AUTO_ORDER[solves] if _available(name))
+    if not _available(backend):
+        raise ValueError(
+            f"backend {backend!r} needs the {_PACKAGES[backend]} package, which is not installed"
+        )
     return backend
+
+
+class SupernodalFactorization:
+    """CHOLMOD's supernodal Cholesky factor of an SPD matrix (via ``cvxopt.cholmod``)."""
+
+    name = "supernodal"
+
+    def __init__(self, lower):
+        from cvxopt import cholmod, spmatrix
+
+        lower = sp.csr_matrix(lower)
+        self.size = size = lower.shape[0]
+        # The lower triangle's CSR arrays read as CSC are the upper triangle: given
+        # as uplo="U", CHOLMOD's supernodal numeric step takes it without the
+        # transposed copy a lower triangle costs (26 MiB less peak on igea).
+        columns = np.repeat(np.arange(size, dtype=np.int64), np.diff(lower.indptr))
+        matrix = spmatrix(
+            np.ascontiguousarray(lower.data, dtype=np.float64),
+            lower.indices.astype(np.int64),
+            columns,
+            (size, size),
+        )
+        del columns
+        self._cholmod = cholmod
+        with _cvxopt_options(cholmod):
+            self._factor = cholmod.symbolic(matrix, uplo="U")
+            try:
+                cholmod.numeric(matrix, self._factor)
+            except ArithmeticError as error:
+                raise ValueError(
+                    "the system matrix is not positive definite (CHOLMOD stopped at column "
+                    f"{error.args[0]})"
+                ) from error
+
+    def solve(self, rhs):
+        """A⁻¹ B for B of shape (n,) or (n, k), in a column-major buffer cvxopt solves in place."""
+        from cvxopt import matrix
+
+        rhs = np.asarray(rhs, dtype=np.float64)
+        columns = 1 if rhs.ndim == 1 else rhs.shape[1]
+        buffer = matrix(0.0, (self.size, columns))
+        # A (n, k) Fortran-ordered view of cvxopt's own memory: no conversion either way.
+        solution = np.asarray(buffer)
+        solution[...] = rhs.reshape(self.size, columns)
+        with _cvxopt_options(self._cholmod):
+            self._cholmod.solve(self._factor, buffer)
+        return solution.reshape(rhs.shape)
+
+
+@contextlib.contextmanager
+def _cvxopt_options(cholmod):
+    """cvxopt's CHOLMOD settings for this module's calls, whatever another add-on set.
+
+    cvxopt reads the module attribute ``cholmod.options`` (a dict) at every call;
+    it is replaced for the call and put back after: supernodal LLᵀ, AMD
+    ordering, nothing printed.
+    """
+    saved = cholmod.options
+    cholmod.options = {"supernodal": 2, "print": 0}
+    try:
+        yield
+    finally:
+        cholmod.options = saved
 
 
 class CholmodFactorization:
@@ -130,21 +260,25 @@ class SuperLUFactorization:
         return self._lu.solve(np.asarray(rhs, dtype=np.float64))
 
 
-def factorize(lower, backend="auto"):
+def factorize(lower, backend="auto", solves="many"):
     """Factor the SPD matrix whose lower triangle is `lower`; see the module docstring.
 
     Parameters
     ----------
     lower : (n, n) scipy.sparse matrix, the lower triangle (diagonal included) of a
         symmetric positive definite matrix; entries above the diagonal are ignored
-    backend : "auto" | "cholmod" | "superlu"
+    backend : one of BACKENDS
+    solves : "few" | "many", what dominates this system's use: how "auto" chooses
 
     Returns
     -------
-    CholmodFactorization | SuperLUFactorization, with ``solve((n, k)) -> (n, k)``
+    SupernodalFactorization | CholmodFactorization | SuperLUFactorization, with
+    ``name`` and ``solve((n, k)) -> (n, k)``
     """
-    name = resolve_backend(backend)
+    name = resolve_backend(backend, solves)
     lower = sp.tril(lower, format="csr")
+    if name == "supernodal":
+        return SupernodalFactorization(lower)
     if name == "cholmod":
         return CholmodFactorization(lower)
     return SuperLUFactorization(lower)

@@ -100,13 +100,16 @@ class ReducedSystem(LinearSystem):
     ----------
     lower_block : (u, u) sparse, the lower triangle of the SPD Q_uu
     handle_coupling : (u, h) sparse, the map from handle displacements to the load
+    backend : one of solvers.BACKENDS
     matrix : the whole (u, u) Q_uu to keep for ``residual`` (ARAP's gradient), or
         None to keep only the factor
+    solves : "few" | "many", what dominates the factor's use: how "auto" picks
+        the backend (solvers.py)
     """
 
-    def __init__(self, lower_block, handle_coupling, backend, matrix=None):
+    def __init__(self, lower_block, handle_coupling, backend, matrix=None, solves="many"):
         start = time.perf_counter()
-        self.factorization = factorize(lower_block, backend)
+        self.factorization = factorize(lower_block, backend, solves)
         check_probe_solve(lower_block, self.factorization.solve)
         self.factor_seconds = time.perf_counter() - start
         self.handle_coupling = handle_coupling
@@ -271,12 +274,22 @@ def soft_terms(problem, dofs_per_vertex):
 
 
 def build_system(
-    problem, stats, dofs_per_vertex, rows_operator=None, quadratic=None, keep_matrix=False
+    problem,
+    stats,
+    dofs_per_vertex,
+    rows_operator=None,
+    quadratic=None,
+    keep_matrix=False,
+    solves="many",
 ):
     """Reduce, factor and count (in `stats`) an energy over vertex blocks of `dofs_per_vertex`.
 
     The energy is either ‖A d‖² with `rows_operator` A, whose Q = AᵀA is only
-    ever formed on the unknown columns, or dᵀQd with `quadratic` Q.
+    ever formed on the unknown columns, or dᵀQd with `quadratic` Q. `solves`
+    says what dominates the factor's use: "few" for a factor solved at bind
+    for its affine responses and on no path that repeats after (a live update
+    is then a product with them), "many" otherwise; "auto" picks the backend
+    by it, and ``stats.backend`` names every backend the bind used.
     """
     unknown = dofs_of(problem.unknown, dofs_per_vertex)
     handles = dofs_of(problem.handles, dofs_per_vertex)
@@ -289,7 +302,9 @@ def build_system(
     lower = sp.tril(block, format="csr")
     kept = block.tocsr() if keep_matrix else None
     del block
-    system = ReducedSystem(lower, coupling, problem.backend, kept)
+    system = ReducedSystem(lower, coupling, problem.backend, kept, solves)
+    used = stats.backend.split("+") if stats.factorizations else []
+    stats.backend = "+".join(dict.fromkeys([*used, system.factorization.name]))
     stats.factorizations += 1
     stats.factor_seconds += system.factor_seconds
     return system

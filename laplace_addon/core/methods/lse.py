@@ -134,7 +134,12 @@ class LseSolver:
         if self.iterative:
             self.system = self._iterative_system(rows_operator)
         else:
-            self.system = build_system(problem, stats, 3, rows_operator=rows_operator)
+            # With responses kept, an update is a product with them (with the scale
+            # correction, with the turn responses): "few" solves.
+            solves = "few" if problem.keep_affine_responses else "many"
+            self.system = build_system(
+                problem, stats, 3, rows_operator=rows_operator, solves=solves
+            )
         self.turn_responses = None
         self.previous = None
         if problem.keep_affine_responses:

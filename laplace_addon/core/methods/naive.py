@@ -50,7 +50,13 @@ class NaiveSolver:
     def __init__(self, problem, stats):
         self.problem = problem
         self.rows, self.rows_operator, self.deltas = laplacian_rows(problem)
-        self.system = build_system(problem, stats, 1, rows_operator=self.rows_operator)
+        # With its responses kept, naive's updates are products with them: the
+        # factor is solved at bind and by deform(targets) only. LSE's scale
+        # correction re-solves this system at every update.
+        alone = problem.options.method == "naive" and problem.keep_affine_responses
+        self.system = build_system(
+            problem, stats, 1, rows_operator=self.rows_operator, solves="few" if alone else "many"
+        )
         if problem.keep_affine_responses:
             handles = problem.rest[problem.handles]
             groups, count = problem.affine_groups, problem.affine_group_count
