@@ -3,7 +3,7 @@
     BLENDER_USER_RESOURCES=<empty folder> python -I extension_probe.py ZIP [--exit-enabled]
 
 Once bpy and numpy (which Blender provides) are loaded, the test environment's
-site-packages leave ``sys.path``, so scipy, cholespy and ``laplace_addon`` can
+site-packages leave ``sys.path``, so scipy, cholespy, cvxopt and ``laplace_addon`` can
 only come from the installed extension. Prints one line ``RESULT {json}``.
 With ``--exit-enabled`` it stops after the first deform and exits with the
 add-on still enabled, as a script run in ``blender -b`` does.
@@ -39,7 +39,8 @@ def make_strip():
 
 
 def main():
-    report = {"preloaded": sorted(name for name in ("scipy", "cholespy") if name in sys.modules)}
+    bundled = ("scipy", "cholespy", "cvxopt")
+    report = {"preloaded": sorted(name for name in bundled if name in sys.modules)}
     bpy.ops.extensions.package_install_files(
         filepath=sys.argv[1], repo="user_default", enable_on_install=True
     )
@@ -49,6 +50,7 @@ def main():
         return
 
     import cholespy
+    import cvxopt
     import scipy
 
     # As the README's Scripting section says scripts import it.
@@ -57,6 +59,7 @@ def main():
     session = importlib.import_module(PACKAGE + ".laplace_addon.blender.session")
 
     report["scipy"], report["cholespy"] = scipy.__file__, cholespy.__file__
+    report["cvxopt"] = cvxopt.__file__
     report["laplace_addon"] = laplace_addon.__file__
 
     obj = make_strip()
@@ -65,6 +68,13 @@ def main():
     tip = np.flatnonzero(x > x.max() - 1e-6)
     mesh_io.set_vertex_group(obj, "tip", tip)
     rest = mesh_io.read_positions(obj.data)
+    fixed = np.flatnonzero(x < x.min() + 1e-6)
+    # A naive bind as Bind makes it (the handle one affine group): auto's supernodal case.
+    naive = laplace_addon.core.LaplacianDeformer(
+        rest, mesh_io.loop_triangles(obj.data), fixed, tip, method="naive",
+        affine_groups=np.zeros(len(tip), dtype=np.int64),
+    )  # fmt: skip
+    report["naive_bind_backend"] = naive.stats.backend
 
     info = laplace_addon.deform_object(obj, "fixed", {"tip": Matrix.Translation((0, 0, 1))})
     moved = mesh_io.read_positions(obj.data)

@@ -1,6 +1,8 @@
 """Build the extension zip, install it into a fresh Blender user folder, and use it."""
 
 import json
+import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -48,6 +50,9 @@ def test_built_zip_holds_only_the_addon_and_this_platforms_wheels(built_zip):
     assert any(name.startswith("wheels/scipy-") and "-cp311-" in name for name in wheels)
     assert any(name.startswith("wheels/scipy-") and "-cp313-" in name for name in wheels)
     assert any(name.startswith("wheels/cholespy-") and "-cp312-abi3-" in name for name in wheels)
+    if sys.platform != "darwin" or os.uname().machine == "arm64":  # macOS x86_64: 3.11 only
+        for python in ("-cp311-", "-cp313-"):
+            assert sum(name.startswith("wheels/cvxopt-") and python in name for name in wheels) == 1
     assert not any("numpy" in name for name in names)
     assert not any("__pycache__" in name for name in names)
 
@@ -74,12 +79,13 @@ def test_installed_extension_is_enabled_uses_its_wheels_and_deforms(built_zip, t
     # package_install_files reports success even when enabling failed: check it is enabled.
     assert PACKAGE in report["enabled"], result.stdout[-3000:]
     extension_root = user_resources.resolve()
-    for module in ("scipy", "cholespy", "laplace_addon"):
+    for module in ("scipy", "cholespy", "cvxopt", "laplace_addon"):
         assert Path(report[module]).resolve().is_relative_to(extension_root), (
             module,
             report[module],
         )
-    assert report["api"]["backend"] == "cholmod"
+    assert report["naive_bind_backend"] == "supernodal"  # cvxopt's, from the extension
+    assert report["api"]["backend"] == "cholmod"  # arap: its solves dominate
     assert report["api"]["tip_dz"] == pytest.approx(1.0, abs=1e-5)
     assert report["api"]["max_residual"] < 1e-5
     # No top-level module or sys.path entry of ours: Preferences shows no policy warning.
