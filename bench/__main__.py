@@ -3,6 +3,8 @@
 python -m bench                  # tubes of 10k, 50k, 100k vertices and igea (minutes)
 python -m bench --quick          # 2k and 5k tubes, fewer repeats, no scan (seconds)
 python -m bench --sizes 20000 --repeats 7 --out out/bench-20k.json
+python -m bench --sizes 50000 --no-scan --phases 'project*.bind_naive' blender.bind \
+    --compare-backend cholmod --no-convergence  # one phase, auto against cholmod
 """
 
 import argparse
@@ -27,6 +29,12 @@ def options_from(arguments=None):
                         help="peak memory per phase in fresh processes")  # fmt: skip
     parser.add_argument("--convergence", action=argparse.BooleanOptionalAction, default=True,
                         help="ARAP convergence on the Botsch–Sorkine bar and cactus")  # fmt: skip
+    parser.add_argument("--phases", nargs="+", metavar="PATTERN",
+                        help="only these system.phase keys (fnmatch patterns, e.g. "
+                        "'project.bind_*' blender.bind)")  # fmt: skip
+    parser.add_argument("--compare-backend", choices=("cholmod", "supernodal", "superlu"),
+                        help="also measure the engine's phases with every factorization on "
+                        "this backend, as system project@BACKEND")  # fmt: skip
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("out/bench.json"))
     parser.add_argument("--report", type=pathlib.Path, metavar="JSON",
                         help="measure nothing: print the tables of this earlier run")  # fmt: skip
@@ -43,6 +51,8 @@ def options_from(arguments=None):
         memory=args.memory,
         convergence=args.convergence,
         quick=quick,
+        phases=tuple(args.phases) if args.phases else None,
+        compare_backend=args.compare_backend,
     )
     for name in ("repeats", "bind_repeats", "fast_repeats"):
         if getattr(options, name) < 1:

@@ -54,6 +54,7 @@ class Project:
     """This project on one case; see the module docstring for the phases."""
 
     name = "project"
+    backend = "auto"
     phases = (
         *(f"bind_{m}" for m in BIND_METHODS),
         *(f"update_{m}" for m in UPDATE_METHODS),
@@ -82,7 +83,7 @@ class Project:
         return LaplacianDeformer(
             self.case.vertices, self.case.triangles, self.case.fixed, self.case.handle,
             method=method, affine_groups=np.zeros(len(self.case.handle), dtype=np.int64),
-            **options,
+            backend=self.backend, **options,
         )  # fmt: skip
 
     def _floor_matrix(self, kind):
@@ -122,7 +123,7 @@ class Project:
         elif kind == "arap" and self.arap_one is None:
             self.arap_one = self.deformer("arap", max_iterations=1, tolerance=0.0)
         elif kind == "floor" and method not in self.floors:
-            self.floors[method] = factorize(self._floor_matrix(method))
+            self.floors[method] = factorize(self._floor_matrix(method), self.backend)
             # Three right-hand sides (x, y, z) of the load a handle move produces.
             self.floor_rhs = np.random.default_rng(0).standard_normal((self.floors[method].size, 3))
 
@@ -185,3 +186,16 @@ class Project:
                 facts["bind_lse"]["lse_solver"] = deformer.stats.lse_solver
                 facts["bind_lse"]["cg_iterations"] = deformer.stats.bind_cg_iterations
         return facts
+
+
+def with_backend(backend):
+    """``Project`` with every factorization on `backend`, as system ``project@<backend>``.
+
+    Measured beside ``project`` in one run, its phases are what the engine did
+    before ``auto`` chose per system (``--compare-backend cholmod``). Live
+    updates and drags bind through the add-on's preferences, not this option,
+    so it has the engine's phases only.
+    """
+    engine = tuple(phase for phase in Project.phases if not phase.startswith(("update_", "drag_")))
+    attributes = {"name": f"project@{backend}", "backend": backend, "phases": engine}
+    return type(f"Project_{backend}", (Project,), attributes)

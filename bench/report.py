@@ -97,12 +97,16 @@ def ratios(phases):
     quotients is unmoved by a slow spell that shifts one median of a quotient of
     medians. With one sample each (binds) it is the quotient of the two.
     """
+    pairs = [(phase, peer) for phase, peers in COUNTERPARTS.items() for peer in peers]
+    # ``--compare-backend``: each project phase against the same phase on that backend.
+    pairs += [
+        ("project." + key.partition(".")[2], key) for key in phases if key.startswith("project@")
+    ]
     result = {}
-    for phase, peers in COUNTERPARTS.items():
-        for peer in peers:
-            if phase in phases and peer in phases:
-                rounds = zip(phases[phase]["samples_s"], phases[peer]["samples_s"], strict=False)
-                result[ratio_key(phase, peer)] = statistics.median(a / b for a, b in rounds)
+    for phase, peer in pairs:
+        if phase in phases and peer in phases:
+            rounds = zip(phases[phase]["samples_s"], phases[peer]["samples_s"], strict=False)
+            result[ratio_key(phase, peer)] = statistics.median(a / b for a, b in rounds)
     return result
 
 
@@ -245,7 +249,7 @@ def case_table(case):
         cells = {"blender": None, "libigl": None, "floor": None}
         for peer in peers:
             column = "floor" if peer.startswith("project.") else peer.split(".")[0]
-            cells[column] = case["ratios"][ratio_key(phase, peer)]
+            cells[column] = case["ratios"].get(ratio_key(phase, peer))
         rows.append(
             [
                 LABELS.get(phase, phase),
@@ -258,6 +262,27 @@ def case_table(case):
             ]
         )
     header = ["phase", "median", "÷ modifier", "÷ libigl", "÷ floor", "peak MiB", "+MiB"]
+    return markdown_table(header, rows)
+
+
+def backend_table(result):
+    """``--compare-backend``: each project phase ÷ the same phase on that backend, per case."""
+    backend = result["meta"].get("compare_backend")
+    if not backend:
+        return ""
+    other = f"project@{backend}"
+    keys = [key for key in result["cases"][0]["phases"] if key.startswith(other + ".")]
+    rows = []
+    for key in keys:
+        phase = "project." + key.partition(".")[2]
+        cells = [_ratio(case["ratios"].get(ratio_key(phase, key))) for case in result["cases"]]
+        memory = []
+        for case in result["cases"]:
+            ours, theirs = case["phases"].get(phase, {}), case["phases"][key]
+            if "peak_mb" in ours and "peak_mb" in theirs:
+                memory.append(f"{ours['peak_mb']:.0f}/{theirs['peak_mb']:.0f}")
+        rows.append([LABELS.get(phase, phase), *cells, ", ".join(memory)])
+    header = ["phase", *(case["name"] for case in result["cases"]), f"peak MiB auto/{backend}"]
     return markdown_table(header, rows)
 
 
@@ -349,14 +374,14 @@ def render(result):
         medians_table(result),
     ]
     for case in result["cases"]:
-        blender = case["facts"]["blender"]
+        blender = case["facts"].get("blender", {})
         outcome = (
             f"Blender modifier misses its constraints by {_ratio(blender.get('constraint_miss'))}"
             " × scale"
             if blender.get("solved")
             else "Blender modifier FOUND NO SOLUTION (its ratios compare with a no-op)"
         )
-        lse = case["facts"]["project"].get("bind_lse", {})
+        lse = case["facts"].get("project", {}).get("bind_lse", {})
         if lse.get("lse_solver"):
             solver = lse["lse_solver"]
             if solver == "iterative":
@@ -368,6 +393,11 @@ def render(result):
             f"{case['fixed']:,} fixed, {case['handle']:,} handle; {outcome}",
             case_table(case),
         ]
+    backends = backend_table(result)
+    if backends:
+        backend = result["meta"]["compare_backend"]
+        parts += ["", f"auto ÷ {backend} (the same phases, every factorization on {backend}):"]
+        parts += [backends]
     coalescing = coalescing_table(result)
     if coalescing:
         parts += [

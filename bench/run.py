@@ -2,6 +2,7 @@
 
 import dataclasses
 import datetime
+import fnmatch
 import os
 import platform
 import statistics
@@ -35,6 +36,30 @@ class Options:
     memory: bool = True
     convergence: bool = True
     quick: bool = False
+    # fnmatch patterns of "system.phase" keys to measure (None: all), e.g.
+    # "project.bind_*" "blender.bind": a focused run of a few phases.
+    phases: tuple | None = None
+    # A concrete backend measured beside "auto" as system "project@<backend>".
+    compare_backend: str | None = None
+
+
+def system_names(options):
+    """The systems measured, Blender's first; ``project@<backend>`` after the project's."""
+    names = list(SYSTEMS)
+    if options.compare_backend:
+        names.insert(names.index("project") + 1, f"project@{options.compare_backend}")
+    return names
+
+
+def generic(key):
+    """ "project@cholmod.bind_naive" → "project.bind_naive": how report.py knows the phase."""
+    system, _, phase = key.partition(".")
+    return f"{system.partition('@')[0]}.{phase}"
+
+
+def selected(key, options):
+    """Whether phase `key` ("system.phase") is measured in this run."""
+    return options.phases is None or any(fnmatch.fnmatchcase(key, p) for p in options.phases)
 
 
 def log(message):
@@ -52,12 +77,15 @@ def cases(options):
     return result
 
 
-def warm_up():
-    """Run every phase once on a tiny tube, untimed: imports and first-call costs paid."""
+def warm_up(options):
+    """Run every measured phase once on a tiny tube, untimed: imports and first-call costs paid."""
     case = meshes.tube(WARM_UP_SIZE)
-    for name in SYSTEMS:
+    for name in system_names(options):
+        phases = [p for p in system_class(name).phases if selected(f"{name}.{p}", options)]
+        if not phases:
+            continue
         system = system_class(name)(case)
-        for phase in system.phases:
+        for phase in phases:
             samples(system, phase, 1)
         system.close()
 
@@ -72,12 +100,19 @@ def measure_case(case, options):
     round i (``report.ratios`` pairs them). Blender's system is built first: it
     starts the empty scene the project's objects are then added to.
     """
-    systems = [system_class(name)(case) for name in SYSTEMS]
+    names = [
+        name
+        for name in system_names(options)
+        if any(selected(f"{name}.{p}", options) for p in system_class(name).phases)
+    ]
+    systems = [system_class(name)(case) for name in names]
     plan = []
     for system in systems:
         for phase in system.phases:
             key = f"{system.name}.{phase}"
-            expensive = key in report.EXPENSIVE_PHASES
+            if not selected(key, options):
+                continue
+            expensive = generic(key) in report.EXPENSIVE_PHASES
             repeats = options.bind_repeats if expensive else options.repeats
             most = repeats if expensive else max(repeats, options.fast_repeats)
             system.setup(phase)
@@ -98,7 +133,7 @@ def measure_case(case, options):
     for system in systems:
         system.close()
     if options.memory:
-        for key in [key for key in phases if key not in report.NO_MEMORY_PHASES]:
+        for key in [key for key in phases if generic(key) not in report.NO_MEMORY_PHASES]:
             name, phase = key.split(".")
             phases[key].update(memory_in_fresh_process(case.spec, name, phase))
             log(f"  {key}: peak {phases[key]['peak_mb']:.0f} MiB")
@@ -165,13 +200,15 @@ def meta(options):
         "fast_sample_s": FAST_SAMPLE_SECONDS,
         "quick": options.quick,
         "sizes": list(options.sizes),
+        "phases": list(options.phases) if options.phases else "all",
+        "compare_backend": options.compare_backend,
     }
 
 
 def run(options):
     """The whole benchmark; returns the result dict (the JSON)."""
     log("warm-up")
-    warm_up()
+    warm_up(options)
     result = {"meta": meta(options), "cases": []}
     for case in cases(options):
         log(f"{case.name} ({len(case.vertices)} vertices)")
@@ -179,7 +216,7 @@ def run(options):
     paths = {
         case["facts"]["project"]["update_naive"]["mode"]
         for case in result["cases"]
-        if "update_naive" in case["facts"]["project"]
+        if "update_naive" in case["facts"].get("project", {})
     }
     result["meta"]["update_path"] = ", ".join(sorted(paths))
     methods = {

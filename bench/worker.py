@@ -10,11 +10,19 @@ import sys
 
 
 def system_class(name):
-    """The class measuring system `name`, imported only when asked for."""
+    """The class measuring system `name`, imported only when asked for.
+
+    ``project@BACKEND`` is the project with every factorization on BACKEND
+    (``--compare-backend``), ``project`` the project as configured (``auto``).
+    """
     if name == "project":
         from .project import Project
 
         return Project
+    if name.startswith("project@"):
+        from .project import with_backend
+
+        return with_backend(name.partition("@")[2])
     if name == "blender":
         from .modifier import BlenderModifier
 

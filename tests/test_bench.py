@@ -158,3 +158,34 @@ def test_the_printed_tables_are_the_json_rendered(run):
     assert again.returncode == 0, again.stderr[-2000:]
     # Blender 5.3 logs a colour-management line to stdout before the report.
     assert again.stdout in printed
+
+
+def test_a_focused_run_measures_the_chosen_phases_beside_a_backend(tmp_path):
+    """``--phases`` and ``--compare-backend``: only the chosen phases, each auto phase paired
+    with the same phase on cholmod, and their quotients recomputed from the raw samples."""
+    out = tmp_path / "focused.json"
+    phases = ("blender.bind", "project*.bind_naive", "project*.targets_naive")
+    done = run_python(
+        "-m", "bench", "--sizes", 300, "--no-scan", "--no-convergence", "--no-memory",
+        "--repeats", 2, "--fast-repeats", 2, "--bind-repeats", 1,
+        "--compare-backend", "cholmod", "--phases", *phases, "--out", out,
+        cwd=ROOT, timeout=600,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    result = json.loads(out.read_text())
+    (case,) = result["cases"]
+    assert set(case["phases"]) == {
+        "blender.bind", "project.bind_naive", "project.targets_naive",
+        "project@cholmod.bind_naive", "project@cholmod.targets_naive",
+    }  # fmt: skip
+    assert case["facts"]["project"]["bind_naive"]["backend"] == "supernodal"
+    assert case["facts"]["project@cholmod"]["bind_naive"]["backend"] == "cholmod"
+    for phase in ("bind_naive", "targets_naive"):
+        ours, theirs = (
+            case["phases"][f"project.{phase}"],
+            case["phases"][f"project@cholmod.{phase}"],
+        )
+        quotients = [a / b for a, b in zip(ours["samples_s"], theirs["samples_s"], strict=False)]
+        key = report.ratio_key(f"project.{phase}", f"project@cholmod.{phase}")
+        assert case["ratios"][key] == pytest.approx(statistics.median(quotients), rel=1e-12)
+    assert "auto ÷ cholmod" in done.stdout

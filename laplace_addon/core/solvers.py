@@ -7,9 +7,9 @@ triangle only (half the memory while the factor is being built), and B an
 (n, k) block of right-hand sides, solved together (k = 3 for x, y, z).
 
 - ``supernodal``: CHOLMOD's supernodal Cholesky (BLAS-3 on dense supernodes)
-  through ``cvxopt.cholmod``, AMD ordering. Its factorizations are 6–10× faster
-  than ``cholmod``'s; its solves are not: cvxopt back-substitutes one column
-  at a time, each a full pass over L, so k right-hand sides cost k passes where
+  through ``cvxopt.cholmod``, AMD ordering. Its factorizations are 3–10× faster
+  than ``cholmod``'s; its solves are not: cvxopt's ``solve`` calls CHOLMOD once
+  per column, each a full pass over L, so k right-hand sides cost k passes where
   cholespy's cost ~1.3 (k = 3) to ~4 (k = 12).
 - ``cholmod``: CHOLMOD's Cholesky through ``cholespy`` [Nicolet et al.
   2021], given only the lower triangle. cholespy builds CHOLMOD's simplicial
@@ -19,10 +19,12 @@ triangle only (half the memory while the factor is being built), and B an
   on Aᵀ + A, no pivoting, symmetric mode), several times faster than its
   general-matrix defaults on Laplacian systems.
 - ``auto``: chosen per system by what dominates its use, ``solves``: "few"
-  (factored for a bind's responses, then rarely solved) takes ``supernodal``,
-  then ``cholmod``, then SuperLU; "many" (ARAP's global step, LSE's CG
-  preconditioner and scale correction) takes ``cholmod``, then ``supernodal``,
-  then SuperLU. No system is factored twice.
+  (factored for a bind's responses, and after it solved by ``deform(targets)``
+  only) takes ``supernodal`` below SUPERNODAL_BELOW unknowns, then ``cholmod``,
+  then SuperLU; "many" (ARAP's global step, LSE's CG preconditioner and scale
+  correction, any system without kept responses, and "few" from
+  SUPERNODAL_BELOW on) takes ``cholmod``, then ``supernodal``, then SuperLU.
+  No system is factored twice.
 
 Measured (one process, 2 shared cores; cvxopt 1.3.3, cholespy 2.2.0), factor
 and solves of 1, 3 and 12 right-hand sides in ms:
@@ -33,12 +35,23 @@ and solves of 1, 3 and 12 right-hand sides in ms:
     L̄ᵀL̄, igea (124k)           5161 · 54 · 64 · 200            1059 · 47 · 179 · 898
     L, igea (124k)              1202 · 26 · 36 · 130             334 · 22 ·  67 · 384
 
-(supernodal factor: cvxopt's symbolic + numeric + the conversion.) Alternatives
-measured and not kept: a geometric nested-dissection permutation of our own
-passed to ``cholmod.symbolic`` (16.3M against 18.0M entries in L at 100k,
-none fewer on igea; ordering 0.4–0.9 s, more than it saves); cvxopt's
-``spsolve`` with the block as a sparse matrix (100× slower); its simplicial
-mode (factor no faster than cholespy's). cvxopt's CHOLMOD has no METIS.
+Hence "few" only: a ``deform(targets)`` on a supernodal factor is 1.7–2.2×
+cholespy's (bench, tube-50k and tube-100k), ARAP's iterations would be ~2×.
+And only below SUPERNODAL_BELOW: the factor is larger than cholespy's from
+there (resident size after the factorization, igea's L̄ᵀL̄: 337 against 268
+MiB; the input copies cost nothing at the peak, which is the factor itself).
+
+Measured and not kept (one process per variant): a solve of the k columns as
+one block through cvxopt's ``spsolve`` (CHOLMOD's blocked sparse solve; 13 s
+for 3 columns at 100k, the sparse result's assembly); ``getfactor``'s sparse
+L for our own block solves (3.5 s at 100k: more than the factorization saves);
+orderings of our own passed as ``p=`` with ``nmethods=1``: AMD on the 1-ring
+graph (igea: 2.1 GB) and reverse Cuthill–McKee (1.1 GB) against AMD's 0.25 GB,
+and with the default ``nmethods`` CHOLMOD keeps AMD's; a geometric nested
+dissection (16.3M against 18.0M entries in L at 100k, none fewer on igea;
+ordering 0.4–0.9 s); its simplicial mode (no faster than cholespy's). cvxopt's
+CHOLMOD has no METIS and exposes no supernode-relaxation settings. Giving the
+upper triangle (the lower CSR read as CSC) saves CHOLMOD a transposed copy.
 
 Threads: cvxopt's OpenBLAS on Linux is built single-threaded
 (threadpoolctl: threading layer "disabled", 1 thread) and numpy's and
@@ -65,6 +78,13 @@ _AUTO_ORDER = {
     "many": ("cholmod", "supernodal", "superlu"),
 }
 _PACKAGES = {"supernodal": "cvxopt", "cholmod": "cholespy"}
+# "auto" factors a "few"-solves system supernodal only below this many
+# unknowns: cvxopt's CHOLMOD orders by AMD (it has no METIS), whose fill grows
+# faster than cholespy's nested dissection, and the supernodal factor keeps its
+# relaxed supernodes' zeros. Measured, the naive bind's peak memory against
+# cholespy's: 0.97× at 49.7k unknowns (tube-50k), 1.08× at 74.6k, 1.10× at 99.6k,
+# 1.20× on igea (124k); the crossing, interpolated, is near 56k.
+SUPERNODAL_BELOW = 55_000
 
 
 def cholmod_available():
@@ -93,13 +113,14 @@ def _available(name):
     return True
 
 
-def resolve_backend(backend, solves="many"):
+def resolve_backend(backend, solves="many", size=0):
     """The concrete backend that `backend` means here for a system used as `solves` says.
 
     Parameters
     ----------
     backend : one of BACKENDS
     solves : "few" | "many", what dominates the system's use (see the module docstring)
+    size : int ≥ 0, the system's unknowns: "few" from SUPERNODAL_BELOW on is "many"
 
     Raises
     ------
@@ -110,7 +131,8 @@ def resolve_backend(backend, solves="many"):
     if solves not in SOLVES:
         raise ValueError(f"unknown solves {solves!r}: expected one of {', '.join(SOLVES)}")
     if backend == "auto":
-        return next(name for name in _AUTO_ORDER[solves] if _available(name))
+        few = solves == "few" and size < SUPERNODAL_BELOW
+        return next(name for name in _AUTO_ORDER["few" if few else "many"] if _available(name))
     if not _available(backend):
         raise ValueError(
             f"backend {backend!r} needs the {_PACKAGES[backend]} package, which is not installed"
@@ -275,7 +297,7 @@ def factorize(lower, backend="auto", solves="many"):
     SupernodalFactorization | CholmodFactorization | SuperLUFactorization, with
     ``name`` and ``solve((n, k)) -> (n, k)``
     """
-    name = resolve_backend(backend, solves)
+    name = resolve_backend(backend, solves, lower.shape[0])
     lower = sp.tril(lower, format="csr")
     if name == "supernodal":
         return SupernodalFactorization(lower)

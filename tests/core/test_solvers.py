@@ -128,6 +128,16 @@ def test_auto_factors_with_supernodal_and_solves_with_cholmod():
     assert resolve_backend("auto") == resolve_backend("auto", "many") == "cholmod"
 
 
+def test_auto_binds_large_systems_with_cholmod():
+    """From SUPERNODAL_BELOW unknowns AMD's fill costs more memory than cholespy's order."""
+    assert resolve_backend("auto", "few", solvers.SUPERNODAL_BELOW - 1) == "supernodal"
+    assert resolve_backend("auto", "few", solvers.SUPERNODAL_BELOW) == "cholmod"
+    assert resolve_backend("supernodal", "many", 10**6) == "supernodal"  # asked for: kept
+    large = sp.identity(solvers.SUPERNODAL_BELOW, format="csr")
+    assert factorize(large, "auto", "few").name == "cholmod"
+    assert factorize(large[1:, 1:], "auto", "few").name == "supernodal"
+
+
 def test_auto_per_system_in_the_deformer():
     """Kept affine responses: naive is bound supernodal; ARAP's and LSE's solves stay cholmod."""
     vertices, faces, index = tube(rings=12, segments=8)
