@@ -20,8 +20,9 @@ ADDON_PACKAGE = _SUBPACKAGE.rpartition(".")[0] or _SUBPACKAGE
 _BACKEND_ITEMS = {
     "auto": (
         "Automatic",
-        "Per system: Supernodal for Naive binds (their updates need no solve), CHOLMOD "
-        "where solves repeat (ARAP, LSE), SuperLU when neither is installed",
+        "Per system: Supernodal for Naive binds under 55,000 free vertices (their updates "
+        "need no solve), CHOLMOD where solves repeat (ARAP, LSE), SuperLU when neither is "
+        "installed",
     ),
     "supernodal": (
         "Supernodal",
