@@ -170,6 +170,7 @@ def _versions():
     versions["scipy"] = scipy.__version__
     versions["libigl"] = getattr(igl, "__version__", None) or _distribution_version("libigl")
     versions["cholespy"] = _distribution_version("cholespy")
+    versions["cvxopt"] = _distribution_version("cvxopt")
     versions["bpy"] = _distribution_version("bpy")
     versions["backend"] = resolve_backend("auto")
     return versions
