@@ -17,9 +17,9 @@ system measured on it, so the numbers are comparable:
   by 10% of the extent.
 
 Readers for the files in ``../shared/meshes``: ``read_ply`` (binary little-endian,
-``face`` or ``tristrips`` lists), ``read_off``, and the Botsch–Sorkine ``.sel``
-(0 fixed, 1 free, 2 handle, one per vertex) and ``.def`` (a 4×4 row-major affine
-matrix, p' = M·[p, 1]).
+``face`` or ``tristrips`` lists), ``read_off``, ``.obj`` (through the project's OBJ
+reader), and the Botsch–Sorkine ``.sel`` (0 fixed, 1 free, 2 handle, one per
+vertex) and ``.def`` (a 4×4 row-major affine matrix, p' = M·[p, 1]).
 """
 
 import dataclasses
@@ -27,7 +27,7 @@ import pathlib
 
 import numpy as np
 
-from laplace_addon.io import transforms
+from laplace_addon.io import obj_text, transforms
 
 TUBE_RADIUS = 1.0
 TUBE_HEIGHT = 10.0
@@ -287,10 +287,13 @@ def read_off(path):
 
 
 def read_mesh(path):
-    """Vertices and triangles of a .ply or .off file."""
+    """Vertices and triangles of a .ply, .off or .obj file (polygons fan-triangulated)."""
     suffix = pathlib.Path(path).suffix.lower()
     if suffix == ".ply":
         return read_ply(path)
     if suffix == ".off":
         return read_off(path)
+    if suffix == ".obj":
+        obj = obj_text.read_obj(path)
+        return obj.vertices, obj.triangles()
     raise ValueError(f"{path}: unsupported mesh format {suffix!r}")

@@ -182,8 +182,11 @@ class ArapTerms:
         """Σ_ij |w_ij| ‖e_ij‖² at rest: the magnitude against which rounding is judged."""
         return abs(self._rest_term)
 
-    def _covariances(self, positions):
-        """A_i of the active cells, (9, cells) component-major."""
+    def covariances(self, positions):
+        """A_i of the active cells for `positions` (n, 3): (9, cells) component-major.
+
+        Linear in the positions: the covariances of a displacement are the change it makes.
+        """
         cell_count = len(self.active)
         covariances = np.empty((9, cell_count))
         for a in range(3):
@@ -206,22 +209,24 @@ class ArapTerms:
         alignment = float(np.einsum("na,na->", positions[self.load_rows], loads))
         return self._deformed_term(positions) + self._rest_term - 2.0 * alignment
 
-    def local_step(self, positions, previous=None):
+    def local_step(self, positions, previous=None, step_tolerance=_LOCAL_STEP_TOLERANCE):
         """Rotations of the active cells for `positions` (n, 3), and the energy there.
 
         Parameters
         ----------
         positions : (n, 3) float64
         previous : (9, cells) component-major rotations to warm-start from, or None
+        step_tolerance : float, rad, the rotations' Newton refinement stops below it
+            (rotations.py); by default one step, see _LOCAL_STEP_TOLERANCE
 
         Returns
         -------
         rotations : (9, cells) float64, component-major (row 3a + b holds R_ab)
         energy : float, E(positions, rotations) over the active cells
         """
-        covariances = self._covariances(positions)
+        covariances = self.covariances(positions)
         rotations = closest_rotation_components(
-            covariances, previous, step_tolerance=_LOCAL_STEP_TOLERANCE
+            covariances, previous, step_tolerance=step_tolerance
         )
         alignment = float(np.einsum("kn,kn->", rotations, covariances))
         return rotations, self._deformed_term(positions) + self._rest_term - 2.0 * alignment

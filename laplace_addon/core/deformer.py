@@ -65,7 +65,17 @@ class DeformerStats:
     ``lse_solver`` is "direct" or "iterative" for ``lse`` (empty otherwise);
     ``bind_cg_iterations`` and ``cg_iterations`` are the conjugate-gradient
     iterations of the iterative solver's bind (its affine responses) and of the
-    latest ``deform`` (0 when it needed no solve).
+    latest ``deform`` (0 when it needed no solve); for ``arap``'s converged
+    solve, its Hessian products (arap_newton.py).
+
+    ``result`` says what the latest ``deform`` returned: "converged" (its
+    stopping rule held), "capped" (``max_iterations`` reached first),
+    "interactive" (``interactive=True``: ``arap``'s fixed budget) or "exact"
+    (a direct method's solution; the handles at rest for every method).
+    ``iterations`` are ``arap``'s Newton iterations of a converged solve or its
+    L-BFGS iterations of an interactive one; ``converged`` whether the stopping
+    rule held; ``last_step`` the last iteration's largest vertex move relative
+    to the bounding-box diagonal.
     """
 
     method: str
@@ -94,6 +104,9 @@ class DeformerStats:
     affine_responses: int = 0
     bind_cg_iterations: int = 0
     cg_iterations: int = 0
+    result: str = ""
+    converged: bool = False
+    last_step: float = 0.0
 
     def as_dict(self):
         return dataclasses.asdict(self)
@@ -355,7 +368,7 @@ class LaplacianDeformer:
 
     # Deformation -----------------------------------------------------------
 
-    def deform_affine(self, transforms, warm_start=True):
+    def deform_affine(self, transforms, warm_start=True, interactive=False):
         """Deformed positions with each handle group moved by its affine map.
 
         The same as ``deform`` of the transformed handle rest positions; for
@@ -365,7 +378,7 @@ class LaplacianDeformer:
         ----------
         transforms : (k, 4, 4) or (k, 3, 4) float64, one affine map per group of
             ``affine_groups`` (acting on column vectors; a bottom row is ignored)
-        warm_start : as for ``deform``
+        warm_start, interactive : as for ``deform``
 
         Returns
         -------
@@ -381,9 +394,9 @@ class LaplacianDeformer:
             [linear, ((linear @ self._origin + shift - self._origin) / self._unit)[:, :, None]],
             axis=2,
         )
-        return self._deform(targets, warm_start, local)
+        return self._deform(targets, warm_start, interactive, local)
 
-    def deform(self, handle_targets, warm_start=True):
+    def deform(self, handle_targets, warm_start=True, interactive=False):
         """Deformed positions for the handle targets.
 
         Parameters
@@ -391,22 +404,29 @@ class LaplacianDeformer:
         handle_targets : (len(handles), 3) float64, in the order of ``handles``
         warm_start : ``arap`` and the iterative ``lse``; False starts from the rest
             shape instead of the previous result, for reproducible one-shot
-            deformations (``lse`` differs only within its solver's tolerance)
+            deformations (``lse`` differs only within its solver's tolerance);
+            a converged ``arap`` solve lands within its tolerance of the same
+            minimum from either start
+        interactive : ``arap`` only (the others ignore it): return a shape
+            fast enough for a drag instead of the converged one, today
+            ``methods.arap.INTERACTIVE_ITERATIONS`` L-BFGS iterations from the
+            warm start; ``stats.result`` says which was returned
 
         Returns
         -------
         (n, 3) float64 positions (a new array)
         """
         targets = validation.as_targets(handle_targets, len(self.handles))
-        return self._deform(targets, warm_start)
+        return self._deform(targets, warm_start, interactive)
 
-    def _deform(self, targets, warm_start, transforms=None):
+    def _deform(self, targets, warm_start, interactive=False, transforms=None):
         start = time.perf_counter()
         positions = self.rest.copy()
         positions[self.handles] = targets
         self.stats.iterations = 0
         self.stats.cg_iterations = 0
         self.stats.energy_history = []
+        self.stats.result, self.stats.converged, self.stats.last_step = "exact", True, 0.0
         solver = self._solver
         if not (targets - self.rest[self.handles]).any():
             # With the handles at rest the rest shape is every method's solution (for
@@ -424,6 +444,8 @@ class LaplacianDeformer:
                 with np.errstate(over="raise", invalid="raise"):
                     if transforms is not None and hasattr(solver, "deform_affine"):
                         displacement = solver.deform_affine(local_targets, transforms, warm_start)
+                    elif self.options.method == "arap":
+                        displacement = solver.deform(local_targets, warm_start, interactive)
                     else:
                         displacement = solver.deform(local_targets, warm_start)
                     positions[self.unknown] = self.rest[self.unknown] + self._unit * displacement

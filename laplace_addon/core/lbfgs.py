@@ -11,7 +11,7 @@ Inputs: gradients and steps are (u, 3) float64 arrays (any shape the inverse
 accepts; inner products are over all entries).
 """
 
-import numpy as np
+from .inner import inner
 
 
 class Lbfgs:
@@ -34,15 +34,19 @@ class Lbfgs:
         q = gradient.copy()
         alphas = []
         for step, change, rho in reversed(self.pairs):
-            alphas.append(rho * np.vdot(step, q))
+            alphas.append(rho * inner(step, q))
             q -= alphas[-1] * change
         direction = self.inverse(q)
         for (step, change, rho), alpha in zip(self.pairs, reversed(alphas), strict=True):
-            direction += (alpha - rho * np.vdot(change, direction)) * step
+            direction += (alpha - rho * inner(change, direction)) * step
         return -direction
 
     def update(self, step, change):
-        curvature = np.vdot(step, change)
-        if self.memory and curvature > 1e-10 * np.linalg.norm(step) * np.linalg.norm(change):
+        curvature = inner(step, change)
+        if (
+            self.memory
+            and curvature > 0
+            and curvature**2 > 1e-20 * inner(step, step) * inner(change, change)
+        ):
             self.pairs.append((step, change, 1.0 / curvature))
             del self.pairs[: -self.memory]

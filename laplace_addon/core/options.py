@@ -54,9 +54,13 @@ class DeformOptions:
     )
     soft_weight: float = _option(1.0, "the penalty weight of soft constraints")
     backend: str = _option("auto", "the sparse Cholesky backend", BACKENDS)
-    max_iterations: int = _option(10, "arap: most local/global iterations per deform")
+    max_iterations: int = _option(
+        200, "arap: most Newton iterations of a converged deform (a cap: the tolerance decides)"
+    )
     tolerance: float = _option(
-        1e-4, "arap: stop once the energy drops by less than this fraction (0: never)"
+        1e-5,
+        "arap: converged once no vertex moves by more than this fraction of the bounding-box "
+        "diagonal in an iteration (0: run to the cap)",
     )
     scale_correction: bool = _option(True, "lse: give each transformed δᵢ its rest length back")
     initial_guess: str = _option(

@@ -2,6 +2,7 @@
 
     solver = SOLVERS[method](problem, stats)       # bind: builds and factors its systems
     d_u = solver.deform(targets, warm_start=True)  # (h, 3) handle targets → (u, 3)
+    d_u = solver.deform(targets, warm_start=True, interactive=False)  # arap: the flag too
     d_u = solver.deform_affine(targets, transforms, warm_start=True)  # naive, lse only
     solver.reset()                                 # forget the warm start
 

@@ -22,7 +22,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from .. import arap_newton
 from ..arap_energy import ArapTerms, rest_stable_weights
+from ..inner import inner
 from ..laplacian import laplacian_from_edges
 from ..lbfgs import Lbfgs
 from ..rotations import closest_rotations, rotation_from_vector, to_components, vector_from_rotation
@@ -33,6 +35,11 @@ from ..systems import build_system
 # step tried before the iteration stops as converged to rounding.
 _ARMIJO = 1e-4
 _SHORTEST_STEP = 1.0 / 64
+# What an interactive deform runs: L-BFGS iterations from the warm start, the
+# cost of the solve a drag had before the converged solve existed.
+INTERACTIVE_ITERATIONS = 10
+# The rotations' Newton step tolerance (rad) of the converged solve's local steps.
+_EXACT_ROTATIONS = 1e-7
 
 
 def connected_groups(members, edges, vertex_count):
@@ -68,91 +75,157 @@ class ArapSolver:
         self.system = build_system(problem, stats, 1, quadratic=laplacian, keep_matrix=True)
         self.unknown_rest = rest[problem.unknown]
         self.handle_groups = connected_groups(problem.handles, edges, len(rest))
+        self.hessian = arap_newton.ReducedHessian(
+            self.terms, self.system.matrix, problem.unknown, len(rest)
+        )
         self.previous = None
 
     def reset(self):
         self.previous = None
 
-    def deform(self, targets, warm_start=True):
-        """Iterate from the warm start or the first guess."""
+    def deform(self, targets, warm_start=True, interactive=False):
+        """The converged shape (Newton–CG to the step tolerance), or with `interactive`
+        INTERACTIVE_ITERATIONS L-BFGS iterations from the warm start (or first guess)."""
+        options, stats = self.problem.options, self.stats
+        state = self._start(targets, warm_start)
+        if interactive:
+            displacement, rotations, history = self._lbfgs(state, INTERACTIVE_ITERATIONS)
+            stats.iterations = len(history) - 1
+            stats.result, stats.converged, stats.last_step = "interactive", False, 0.0
+        else:
+            result = self._newton(state, options.tolerance, options.max_iterations)
+            displacement, rotations, history = result.displacement, result.rotations, result.history
+            stats.iterations, stats.cg_iterations = result.iterations, result.cg_iterations
+            stats.converged, stats.last_step = result.converged, result.last_step
+            stats.result = "converged" if result.converged else "capped"
+        self.previous = (displacement, rotations)
+        stats.energy_history = history
+        stats.energy = history[-1]
+        return displacement
+
+    def _start(self, targets, warm_start):
+        """Where an iteration begins: (targets, displacement, rotations, energy, loads).
+
+        `loads` are those of `rotations` when already at hand (a warm start), else None.
+        """
         problem, options = self.problem, self.problem.options
-        terms, unknown, system = self.terms, problem.unknown, self.system
-        rest = self.unknown_rest
-        moved = targets - problem.rest[problem.handles]
-        positions = problem.rest.copy()
-        positions[problem.handles] = targets
-
-        def extra(loads):
-            return terms.right_hand_side(loads) - self.rest_load
-
-        def local_step(displacement, previous):
-            """E(V′) = min_R E(V′, R) at the displacement d, and its rotations."""
-            positions[unknown] = rest + displacement
-            rotations, energy = terms.local_step(positions, previous)
-            return rotations, energy + self._soft_penalty_energy(positions, targets)
-
-        loads = None
+        terms, system = self.terms, self.system
         if warm_start and self.previous is not None:
             # The previous rotations are the local step of the previous positions;
             # only the cells at the moved handles are off, and the first step
             # starts from them as it would from fresh ones, one local step cheaper.
             # Their loads give both the energy here and the first gradient.
             displacement, rotations = self.previous
-            positions[unknown] = rest + displacement
             loads = terms.loads(rotations)
+            positions = self._positions(targets, displacement)
             energy = terms.energy(positions, loads) + self._soft_penalty_energy(positions, targets)
+            return targets, displacement, rotations, energy, loads
+        rotations = None
+        displacement = np.zeros_like(self.unknown_rest)
+        if options.initial_guess == "harmonic":
+            rotations = self._harmonic_rotations(targets)
+            moved = targets - problem.rest[problem.handles]
+            displacement = system.solve(moved, self._extra(terms.loads(rotations)))
+        rotations, energy = self._local_step(targets, displacement, rotations)
+        return targets, displacement, rotations, energy, None
+
+    def _positions(self, targets, displacement):
+        """(n, 3) positions with the handles at `targets` and the unknowns displaced."""
+        problem = self.problem
+        positions = problem.rest.copy()
+        positions[problem.handles] = targets
+        positions[problem.unknown] = self.unknown_rest + displacement
+        return positions
+
+    def _extra(self, loads):
+        return self.terms.right_hand_side(loads) - self.rest_load
+
+    def _local_step(self, targets, displacement, previous, step_tolerance=None):
+        """E(V′) = min_R E(V′, R) at the displacement d, and its rotations."""
+        positions = self._positions(targets, displacement)
+        if step_tolerance is None:
+            rotations, energy = self.terms.local_step(positions, previous)
         else:
-            rotations = None
-            displacement = np.zeros_like(rest)
-            if options.initial_guess == "harmonic":
-                rotations = self._harmonic_rotations(targets)
-                displacement = system.solve(moved, extra(terms.loads(rotations)))
-            rotations, energy = local_step(displacement, rotations)
+            rotations, energy = self.terms.local_step(positions, previous, step_tolerance)
+        return rotations, energy + self._soft_penalty_energy(positions, targets)
+
+    def _gradient(self, targets, displacement, loads):
+        """Half the energy's gradient in d, by the envelope theorem that of E(·, R)
+        for the rotations R of `loads`: Q d − the load of the handles and of R."""
+        moved = targets - self.problem.rest[self.problem.handles]
+        return self.system.residual(displacement, moved, self._extra(loads))
+
+    def _lbfgs(self, state, iterations, memory=None):
+        """`iterations` L-BFGS-accelerated local/global iterations from `state` (``_start``).
+
+        Returns the displacement, its rotations and the energy history. Stops
+        early only when no descent is left but rounding.
+        """
+        targets, displacement, rotations, energy, loads = state
+        terms, options = self.terms, self.problem.options
         history = [energy]
         # The energy is a difference of O(scale) terms: below this it is rounding.
         # (It can be negative: cotangent weights of obtuse angles are.)
         floor = 1e-13 * terms.energy_scale
-        lbfgs = Lbfgs(options.lbfgs_memory, system.factorization.solve)
+        memory = options.lbfgs_memory if memory is None else memory
+        lbfgs = Lbfgs(memory, self.system.factorization.solve)
         gradient = step = None
-        iterations = 0
-        while iterations < options.max_iterations and abs(history[-1]) > floor:
-            # Half the gradient at d, by the envelope theorem that of E(·, R) for
-            # the rotations of d: Q d − the load of the handles and of R.
+        while len(history) <= iterations and abs(history[-1]) > floor:
             if loads is None:
                 loads = terms.loads(rotations)
             previous_gradient = gradient
-            gradient = system.residual(displacement, moved, extra(loads))
+            gradient = self._gradient(targets, displacement, loads)
             loads = None
             if step is not None:
                 lbfgs.update(step, gradient - previous_gradient)
             direction = lbfgs.direction(gradient)
-            slope = 2.0 * np.vdot(gradient, direction)
+            slope = 2.0 * inner(gradient, direction)
             # Backtracking to Armijo's sufficient decrease. The unaccelerated step
             # (length 1 without history) always passes it, so only an accelerated
             # direction can trip this safeguard.
             length = 1.0
             while True:
                 candidate = displacement + length * direction
-                candidate_rotations, candidate_energy = local_step(candidate, rotations)
+                candidate_rotations, candidate_energy = self._local_step(
+                    targets, candidate, rotations
+                )
                 sufficient = candidate_energy <= energy + _ARMIJO * length * slope
                 if sufficient or length <= _SHORTEST_STEP:
                     break
                 length *= 0.5
             if candidate_energy > energy:
                 break  # no descent left but rounding
-            iterations += 1
             step = candidate - displacement
             displacement, rotations, energy = candidate, candidate_rotations, candidate_energy
             history.append(energy)
-            if options.tolerance > 0 and history[-2] - energy <= options.tolerance * abs(
-                history[-2]
-            ):
-                break
-        self.previous = (displacement, rotations)
-        self.stats.iterations = iterations
-        self.stats.energy_history = history
-        self.stats.energy = history[-1]
-        return displacement
+        return displacement, rotations, history
+
+    def _newton(self, state, step_tolerance, max_iterations):
+        """Newton–CG (arap_newton.py) from `state` to the step tolerance: a ``NewtonResult``."""
+        targets, displacement, rotations, energy, _ = state
+        terms = self.terms
+
+        def gradient_at(displacement, rotations):
+            return self._gradient(targets, displacement, terms.loads(rotations))
+
+        def energy_at(displacement, rotations):
+            # Newton's steps are long: the rotations are refined to rounding, so that
+            # the energy the line search compares is the eliminated one.
+            return self._local_step(targets, displacement, rotations, _EXACT_ROTATIONS)
+
+        return arap_newton.converge(
+            self.hessian,
+            self.system.factorization.solve,
+            gradient_at,
+            energy_at,
+            displacement,
+            rotations,
+            energy,
+            lambda displacement: self._positions(targets, displacement),
+            self.problem.diagonal,
+            step_tolerance,
+            max_iterations,
+        )
 
     def _harmonic_rotations(self, targets):
         """Rotations of the active cells for the harmonic initial guess, (9, cells) component-major.

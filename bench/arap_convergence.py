@@ -1,0 +1,141 @@
+"""ARAP to convergence: distance from a 1000-iteration reference against time, per scheme.
+
+    python -m bench.arap_convergence [tube-50k tube-100k armadillo] [--tolerances 1e-5]
+
+Cases: the tube bend (bench/meshes.py) and a held-out-style scan with free limbs,
+libigl's armadillo (``armadillo``; ``armadillo-15k``: Dennis Stein's), its feet (the
+lowest 5%) fixed and its head (the highest 5%) turned 45° (``meshes.scan``; skipped
+when ../shared is absent). The reference is 1000 L-BFGS-accelerated local/global
+iterations (memory 5) from the harmonic first guess, cached in REFERENCES. Schemes,
+all cold from the harmonic first guess:
+
+- ``lbfgs m=M``: L-BFGS-accelerated local/global iterations with M pairs, a fixed count;
+- ``newton``: the converged solve (trust-region Newton–CG, arap_newton.py) to the
+  step tolerance, as ``deform`` runs it.
+
+The budget is the time of 30 warm L-BFGS iterations (memory 5), measured in the same
+run. Distances are the largest vertex distance from the reference relative to the
+bounding-box diagonal; energies relative to the reference's.
+"""
+
+import argparse
+import pathlib
+import time
+
+import numpy as np
+
+from laplace_addon.core import LaplacianDeformer
+
+from .meshes import SHARED_MESHES, scan, tube
+
+REFERENCE_ITERATIONS = 1000
+REFERENCES = pathlib.Path("/tmp/laplace-arap-references-v2")
+SCANS = {"armadillo": "libigl_armadillo.obj", "armadillo-15k": "odedstein_armadillo.obj"}
+
+
+def cases(names):
+    for name in names:
+        if name.startswith("tube-"):
+            yield tube(int(name[5:-1]) * 1000)
+        elif name in SCANS:
+            path = SHARED_MESHES / SCANS[name]
+            if path.exists():
+                yield scan(path, name)
+            else:
+                print(f"{name}: skipped, {path} is absent")
+        else:
+            raise SystemExit(f"unknown case {name!r}: tube-<k>k or one of {', '.join(SCANS)}")
+
+
+class Runner:
+    """One bound deformer and the schemes run on its solver, in its frame."""
+
+    def __init__(self, case, tolerance=1e-5):
+        self.case = case
+        self.deformer = LaplacianDeformer(
+            case.vertices, case.triangles, case.fixed, case.handle, tolerance=tolerance
+        )
+        self.solver = self.deformer._solver
+        self.local_targets = (case.targets - self.deformer._origin) / self.deformer._unit
+
+    def positions(self, displacement):
+        deformer = self.deformer
+        positions = deformer.rest.copy()
+        positions[deformer.handles] = self.case.targets
+        positions[deformer.unknown] += deformer._unit * displacement
+        return positions
+
+    def lbfgs(self, iterations, memory=5, warm=False):
+        """(positions, energy, seconds) after `iterations` L-BFGS iterations."""
+        start = time.perf_counter()
+        state = self.solver._start(self.local_targets, warm)
+        displacement, rotations, history = self.solver._lbfgs(state, iterations, memory)
+        seconds = time.perf_counter() - start
+        self.solver.previous = (displacement, rotations)
+        return self.positions(displacement), history[-1], seconds, len(history) - 1
+
+    def newton(self, tolerance):
+        start = time.perf_counter()
+        state = self.solver._start(self.local_targets, False)
+        result = self.solver._newton(state, tolerance, 500)
+        seconds = time.perf_counter() - start
+        return self.positions(result.displacement), result, seconds
+
+
+def reference(runner):
+    case = runner.case
+    path = REFERENCES / f"{case.name}-{len(case.vertices)}.npy"
+    if path.exists():
+        energy_path = path.with_suffix(".energy.npy")
+        return np.load(path), float(np.load(energy_path))
+    positions, energy, *_ = runner.lbfgs(REFERENCE_ITERATIONS)
+    REFERENCES.mkdir(exist_ok=True)
+    np.save(path, positions)
+    np.save(path.with_suffix(".energy.npy"), energy)
+    return positions, energy
+
+
+def measure(case, tolerances, memories, counts):
+    runner = Runner(case)
+    expected, expected_energy = reference(runner)
+    diagonal = runner.deformer.diagonal
+
+    def distance(positions):
+        return float(np.linalg.norm(positions - expected, axis=1).max()) / diagonal
+
+    runner.lbfgs(30)
+    *_, budget, _ = runner.lbfgs(30, warm=True)
+    print(f"{case.name}: {len(case.vertices)} vertices, budget (30 warm iterations) {budget:.2f} s")
+    rows = []
+    for memory in memories:
+        for count in counts:
+            positions, energy, seconds, taken = runner.lbfgs(count, memory)
+            rows.append((f"lbfgs m={memory}", taken, taken, seconds, distance(positions), energy))
+    for tolerance in tolerances:
+        positions, result, seconds = runner.newton(tolerance)
+        solves = result.iterations + result.cg_iterations
+        name = f"newton {tolerance:g}"
+        rows.append((name, result.iterations, solves, seconds, distance(positions), result.energy))
+        print(f"  {name}: {result.cg_iterations} CG iterations, converged {result.converged}")
+    print(f"  {'scheme':<15} {'iters':>6} {'solves':>6} {'time':>7} {'x budget':>8} "
+          f"{'distance':>9} {'energy':>9}")  # fmt: skip
+    for name, iterations, solves, seconds, dist, energy in rows:
+        print(
+            f"  {name:<15} {iterations:>6} {solves:>6} {seconds:>6.2f}s {seconds / budget:>8.2f} "
+            f"{100 * dist:>8.3f}% {energy / expected_energy:>9.6f}"
+        )
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("cases", nargs="*", default=["tube-50k", "tube-100k", "armadillo"])
+    parser.add_argument("--tolerances", type=float, nargs="+", default=[1e-4, 1e-5])
+    parser.add_argument("--memories", type=int, nargs="+", default=[5, 20, 80])
+    parser.add_argument("--counts", type=int, nargs="+", default=[30, 100])
+    args = parser.parse_args(argv)
+    for case in cases(args.cases):
+        measure(case, args.tolerances, args.memories, args.counts)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,315 @@
+"""ARAP converged by truncated Newton–CG on the rotation-eliminated energy.
+
+    E(V′) = min_R E(V′, R),   E(V′, R) = Σ_i Σ_j w_ij ‖e′_ij − R_i e_ij‖²   [Sorkine and Alexa 2007]
+
+(arap_energy.py). With the loads q(R) of the local step's rotations, half the
+gradient in the unknowns' displacement d is (envelope theorem)
+
+    g = Q d − (load of the handles) − ½ q_u(R) + (L V)_u       (systems.py: ``residual``)
+
+and half the Hessian applied to a direction δ (u, 3) is
+
+    H δ = Q δ − ½ q_u(dR),   dR_i = R_i [ω_i]×,   ω_i = H_i⁻¹ vee(R_iᵀ dA_i − dA_iᵀ R_i),
+
+where dA = A(δ) (the covariances are linear in the positions) and
+H_i = tr(B_i) I − (B_i + B_iᵀ)/2, B_i = R_iᵀ A_i: differentiating the local
+step's optimality condition, R_iᵀ A_i symmetric, along R_i ← R_i exp([ω_i]×)
+(rotations.py builds the same H_i for its own Newton step). A cell whose H_i
+is not positive definite (a rotation the step cannot pin down: a collapsed or
+inverted cell) keeps dR_i = 0; its rotation's curvature is left out, so the
+product is that of an energy at least as convex, and the direction stays one of
+descent.
+
+Each iteration solves H p = −g by conjugate gradients preconditioned with the
+factored Q (the global step's matrix: its first iterate is exactly the
+local/global step), truncated after Steihaug [1983]: it stops on negative
+curvature (returning what it has, or the preconditioned gradient if that was
+the first direction) or once the residual has fallen by the forcing term
+η = min(½, √(‖g‖/‖g₀‖)) [Eisenstat and Walker 1996]. Local/global ARAP, even
+with L-BFGS, needs ~κ iterations on the slow modes (a long part bending, a free
+limb swinging), where the Hessian of E(·, R) with R frozen (2Q) is far stiffer
+than the true one; CG needs ~√κ. Then a backtracking line search to Armijo's
+sufficient decrease on the full energy, so E never increases.
+
+Stopping rule: the largest vertex move of an iteration, relative to the rest
+bounding box's diagonal, at or below ``step_tolerance``; ``max_iterations``
+caps the Newton iterations.
+
+Inputs: ``ArapTerms`` (arap_energy.py), the factored ``ReducedSystem``
+(systems.py), the unknowns' (u, 3) displacement and (9, cells) rotations to
+start from, and an ``energy(displacement, rotations)`` that returns the local
+step's rotations and the full energy at a displacement.
+
+References: T. Steihaug, "The conjugate gradient method and trust regions in
+large scale optimization", SIAM J. Numer. Anal. 20 (1983); S. C. Eisenstat and
+H. F. Walker, "Choosing the forcing terms in an inexact Newton method", SIAM J.
+Sci. Comput. 17 (1996).
+"""
+
+import dataclasses
+
+import numpy as np
+
+from .inner import inner
+
+# The trust region [Nocedal and Wright 2006, Algorithm 4.1]: a step is kept when
+# the energy falls by more than this fraction of the model's prediction; the
+# radius shrinks to a quarter of a poorly predicted step and doubles after a
+# well predicted one that reached the boundary.
+_ACCEPT_ABOVE = 1e-4
+_SHRINK_BELOW, _SHRINK = 0.25, 0.25
+_GROW_ABOVE, _GROW = 0.75, 2.0
+# A rejected step this short (relative to the displacement, in the Q norm) is rounding.
+_ROUNDING = 1e-12
+_MAX_CG_ITERATIONS = 100
+# A cell's H_i counts as positive definite when its leading minors exceed this
+# fraction of the matching power of tr(B_i) (scale-free).
+_DEFINITE = 1e-8
+
+
+@dataclasses.dataclass
+class NewtonResult:
+    """What ``converge`` did.
+
+    displacement : (u, 3) float64, rotations : (9, cells) float64 at the result
+    energy : float, history : list of float, the energy before and after each iteration
+    iterations : int, Newton iterations; cg_iterations : int, Hessian products in all
+    last_step : float, the last iteration's largest vertex move relative to the diagonal
+    converged : bool, whether that move reached the step tolerance
+    """
+
+    displacement: np.ndarray
+    rotations: np.ndarray
+    energy: float
+    history: list
+    iterations: int
+    cg_iterations: int
+    last_step: float
+    converged: bool
+
+
+class ReducedHessian:
+    """Half the Hessian of E(V′) = min_R E(V′, R) in the unknowns, as a product.
+
+    Parameters
+    ----------
+    terms : ArapTerms
+    matrix : (u, u) sparse, the global step's Q_uu (with the soft penalty, if any)
+    unknown : (u,) int64, vertex_count : int
+    """
+
+    def __init__(self, terms, matrix, unknown, vertex_count):
+        self.terms = terms
+        self.matrix = matrix
+        self.unknown = unknown
+        self._scattered = np.zeros((vertex_count, 3))
+        self._unknown_count = len(unknown)
+
+    def at(self, positions, rotations):
+        """Linearize at `positions` (n, 3) and their local step's `rotations` (9, cells)."""
+        self.rotations = rotations
+        b = _transposed_product(rotations, self.terms.covariances(positions))
+        trace = b[0] + b[4] + b[8]
+        # H = tr(B) I − sym(B), its six distinct entries.
+        h00, h11, h22 = trace - b[0], trace - b[4], trace - b[8]
+        h01, h02, h12 = -0.5 * (b[1] + b[3]), -0.5 * (b[2] + b[6]), -0.5 * (b[5] + b[7])
+        c00 = h11 * h22 - h12 * h12
+        c01 = h02 * h12 - h01 * h22
+        c02 = h01 * h12 - h02 * h11
+        c11 = h00 * h22 - h02 * h02
+        c12 = h01 * h02 - h00 * h12
+        c22 = h00 * h11 - h01 * h01
+        determinant = h00 * c00 + h01 * c01 + h02 * c02
+        scale = np.abs(trace)
+        definite = (
+            (h00 > _DEFINITE * scale)
+            & (h00 * h11 - h01 * h01 > _DEFINITE * scale**2)
+            & (determinant > _DEFINITE * scale**3)
+        )
+        inverse_scale = np.where(definite, 1.0 / np.where(definite, determinant, 1.0), 0.0)
+        self._inverse = np.stack([c00, c01, c02, c11, c12, c22]) * inverse_scale
+
+    def apply(self, direction):
+        """H δ for a (u, 3) direction δ of the unknowns: (u, 3)."""
+        self._scattered[self.unknown] = direction
+        change = self.terms.covariances(self._scattered)
+        m = _transposed_product(self.rotations, change)
+        g0, g1, g2 = m[7] - m[5], m[2] - m[6], m[3] - m[1]
+        i00, i01, i02, i11, i12, i22 = self._inverse
+        w0 = i00 * g0 + i01 * g1 + i02 * g2
+        w1 = i01 * g0 + i11 * g1 + i12 * g2
+        w2 = i02 * g0 + i12 * g1 + i22 * g2
+        loads = self.terms.loads(_times_cross(self.rotations, w0, w1, w2))
+        return self.matrix @ direction - 0.5 * loads[: self._unknown_count]
+
+
+def _transposed_product(r, a):
+    """Rᵀ A for component-major (9, c) R and A: (9, c), entry (a, b) = Σ_k R_ka A_kb."""
+    out = np.empty_like(a)
+    for row in range(3):
+        for column in range(3):
+            out[3 * row + column] = (
+                r[row] * a[column] + r[3 + row] * a[3 + column] + r[6 + row] * a[6 + column]
+            )
+    return out
+
+
+def _times_cross(r, w0, w1, w2):
+    """R [ω]× for component-major (9, c) R and ω's components (c,) each: (9, c)."""
+    out = np.empty_like(r)
+    for row in range(3):
+        r0, r1, r2 = r[3 * row], r[3 * row + 1], r[3 * row + 2]
+        # [ω]× = [[0, −w2, w1], [w2, 0, −w0], [−w1, w0, 0]]
+        out[3 * row] = r1 * w2 - r2 * w1
+        out[3 * row + 1] = r2 * w0 - r0 * w2
+        out[3 * row + 2] = r0 * w1 - r1 * w0
+    return out
+
+
+def steihaug_cg(apply, precondition, norm_matrix, gradient, radius, tolerance, max_iterations):
+    """Approximately minimize gᵀp + ½ pᵀHp over ‖p‖_M ≤ radius by preconditioned CG.
+
+    Steihaug–Toint: CG on H p = −g preconditioned by M⁻¹, stopped when the
+    residual has fallen by `tolerance` in the M⁻¹ norm, or where an iterate
+    would leave the trust region or meet negative curvature (then at the
+    boundary along the current direction). With M the matrix the
+    preconditioner inverts, M·(M⁻¹r) = r, so the M-norms need no product with M
+    beyond the start's.
+
+    Parameters
+    ----------
+    apply : (u, 3) → (u, 3), the product with H
+    precondition : (u, 3) → (u, 3), M⁻¹
+    norm_matrix : (u, u) sparse, M (SPD), applied once
+    gradient : (u, 3) float64, g
+    radius : float > 0, the trust region's radius in the M norm
+    tolerance : float, the relative residual at which CG stops inside the region
+    max_iterations : int ≥ 1
+
+    Returns
+    -------
+    step : (u, 3) float64, p
+    predicted : float, gᵀp + ½ pᵀHp (< 0 unless g = 0)
+    interior : bool, whether CG stopped inside the region on its residual
+    iterations : int, products with H taken
+    """
+    step = np.zeros_like(gradient)
+    step_m = np.zeros_like(gradient)  # M p
+    residual = gradient.copy()  # g + H p
+    preconditioned = precondition(residual)
+    direction = -preconditioned
+    direction_m = -residual  # M d, since M M⁻¹ r = r
+    product = inner(residual, preconditioned)
+    target = tolerance**2 * product
+    iterations = 0
+    while iterations < max_iterations:
+        curved = apply(direction)
+        iterations += 1
+        curvature = inner(direction, curved)
+        if curvature > 0:
+            alpha = product / curvature
+            inside = inner(step + alpha * direction, step_m + alpha * direction_m) < radius**2
+        if curvature <= 0 or not inside:
+            # To the boundary: ‖p + τ d‖_M = radius, τ ≥ 0.
+            a = inner(direction, direction_m)
+            b = inner(step, direction_m)
+            c = inner(step, step_m) - radius**2
+            tau = (-b + np.sqrt(max(b * b - a * c, 0.0))) / a
+            step += tau * direction
+            residual += tau * curved
+            return step, 0.5 * inner(gradient + residual, step), False, iterations
+        step += alpha * direction
+        step_m += alpha * direction_m
+        residual += alpha * curved
+        preconditioned = precondition(residual)
+        previous, product = product, inner(residual, preconditioned)
+        if product <= target:
+            break
+        beta = product / previous
+        direction = beta * direction - preconditioned
+        direction_m = beta * direction_m - residual
+    return step, 0.5 * inner(gradient + residual, step), True, iterations
+
+
+def converge(
+    hessian,
+    precondition,
+    gradient_at,
+    energy_at,
+    displacement,
+    rotations,
+    energy,
+    positions_of,
+    diagonal,
+    step_tolerance,
+    max_iterations,
+    max_cg_iterations=_MAX_CG_ITERATIONS,
+):
+    """Trust-region Newton–CG iterations from (displacement, rotations) to the step tolerance.
+
+    Parameters
+    ----------
+    hessian : ReducedHessian
+    precondition : (u, 3) → (u, 3), Q⁻¹ (the factored global step)
+    gradient_at : (displacement, rotations) → (u, 3) half gradient g
+    energy_at : (displacement, rotations) → (rotations, energy), the local step there
+        (warm-started from the given rotations)
+    displacement : (u, 3), rotations : (9, cells), energy : float, the start
+    positions_of : (u, 3) displacement → (n, 3) positions
+    diagonal : float, the rest bounding box's diagonal
+    step_tolerance : float ≥ 0, max_iterations : int ≥ 0 (trial steps, kept or not)
+    max_cg_iterations : int, the cap of one inner solve
+
+    Returns
+    -------
+    NewtonResult
+    """
+    history = [energy]
+    first_norm = radius = None
+    iterations = cg_iterations = 0
+    last_step, converged = np.inf, False
+    gradient = None
+    while iterations < max_iterations:
+        if gradient is None:
+            gradient = gradient_at(displacement, rotations)
+            norm = np.sqrt(inner(gradient, gradient))
+            hessian.at(positions_of(displacement), rotations)
+        if norm == 0.0:
+            last_step, converged = 0.0, True
+            break
+        first_norm = first_norm or norm
+        if radius is None:
+            # The local/global step's length in the Q norm, √(gᵀQ⁻¹g): where the
+            # first trust region begins.
+            radius = float(np.sqrt(inner(gradient, precondition(gradient))))
+        forcing = min(0.5, np.sqrt(norm / first_norm))
+        step, predicted, interior, taken = steihaug_cg(
+            hessian.apply, precondition, hessian.matrix, gradient, radius, forcing,
+            max_cg_iterations,
+        )  # fmt: skip
+        cg_iterations += taken
+        iterations += 1
+        candidate_rotations, candidate_energy = energy_at(displacement + step, rotations)
+        # E's gradient and Hessian are 2g and 2H: the model predicts 2·predicted.
+        ratio = (candidate_energy - energy) / (2.0 * predicted) if predicted < 0 else -1.0
+        step_norm = float(np.sqrt(inner(step, hessian.matrix @ step)))
+        if ratio < _SHRINK_BELOW:
+            radius = _SHRINK * step_norm
+        elif ratio > _GROW_ABOVE and not interior:
+            radius = _GROW * radius
+        if ratio <= _ACCEPT_ABOVE:
+            if step_norm <= _ROUNDING * (np.sqrt(inner(displacement, displacement)) + 1.0):
+                last_step, converged = 0.0, True  # no descent left but rounding
+                break
+            continue
+        last_step = float(np.sqrt((step**2).sum(axis=1).max())) / diagonal
+        displacement, rotations = displacement + step, candidate_rotations
+        energy = candidate_energy
+        history.append(energy)
+        gradient = None
+        if interior and last_step <= step_tolerance:
+            converged = True
+            break
+    return NewtonResult(
+        displacement, rotations, energy, history, iterations, cg_iterations, last_step, converged
+    )
