@@ -209,7 +209,7 @@ class ArapTerms:
         alignment = float(np.einsum("na,na->", positions[self.load_rows], loads))
         return self._deformed_term(positions) + self._rest_term - 2.0 * alignment
 
-    def local_step(self, positions, previous=None, step_tolerance=_LOCAL_STEP_TOLERANCE):
+    def local_step(self, positions, previous=None, step_tolerance=None):
         """Rotations of the active cells for `positions` (n, 3), and the energy there.
 
         Parameters
@@ -217,13 +217,15 @@ class ArapTerms:
         positions : (n, 3) float64
         previous : (9, cells) component-major rotations to warm-start from, or None
         step_tolerance : float, rad, the rotations' Newton refinement stops below it
-            (rotations.py); by default one step, see _LOCAL_STEP_TOLERANCE
+            (rotations.py); None: _LOCAL_STEP_TOLERANCE, one step
 
         Returns
         -------
         rotations : (9, cells) float64, component-major (row 3a + b holds R_ab)
         energy : float, E(positions, rotations) over the active cells
         """
+        if step_tolerance is None:
+            step_tolerance = _LOCAL_STEP_TOLERANCE
         covariances = self.covariances(positions)
         rotations = closest_rotation_components(
             covariances, previous, step_tolerance=step_tolerance

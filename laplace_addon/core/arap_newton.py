@@ -297,12 +297,16 @@ def converge(
             radius = _SHRINK * step_norm
         elif ratio > _GROW_ABOVE and not interior:
             radius = _GROW * radius
+        largest_move = float(np.sqrt((step**2).sum(axis=1).max())) / diagonal
         if ratio <= _ACCEPT_ABOVE:
-            if step_norm <= _ROUNDING * (np.sqrt(inner(displacement, displacement)) + 1.0):
-                last_step, converged = 0.0, True  # no descent left but rounding
+            # Rejected. The energy is smooth: a step this short that its quadratic
+            # model predicts this badly meets rounding, not curvature.
+            negligible = step_norm <= _ROUNDING * (np.sqrt(inner(displacement, displacement)) + 1)
+            if negligible or largest_move <= step_tolerance:
+                last_step, converged = largest_move, True
                 break
             continue
-        last_step = float(np.sqrt((step**2).sum(axis=1).max())) / diagonal
+        last_step = largest_move
         displacement, rotations = displacement + step, candidate_rotations
         energy = candidate_energy
         history.append(energy)

@@ -8,6 +8,7 @@ from laplace_addon.core import (
     LaplacianDeformer,
     arap_energy,
 )
+from laplace_addon.core.methods import arap as arap_method
 from tests.meshes import (
     diagonal,
     grid,
@@ -32,27 +33,49 @@ def test_arap_converges_to_a_rigid_rotation_of_every_constraint():
     assert abs(moved - expected).max() <= 1e-6 * diagonal(vertices)
 
 
+def interactive_iterations(monkeypatch, iterations):
+    """Make ``deform(interactive=True)`` run `iterations` L-BFGS iterations."""
+    monkeypatch.setattr(arap_method, "INTERACTIVE_ITERATIONS", iterations)
+
+
 @pytest.mark.parametrize("lbfgs_memory", [0, 5])
 @pytest.mark.parametrize("initial_guess", ["rest", "harmonic"])
-def test_arap_energy_never_increases(small_tube, initial_guess, lbfgs_memory):
+def test_arap_interactive_energy_never_increases(
+    small_tube, initial_guess, lbfgs_memory, monkeypatch
+):
     vertices, faces, anchors, handles = small_tube
+    interactive_iterations(monkeypatch, 40)
     deformer = LaplacianDeformer(
         vertices,
         faces,
         anchors,
         handles,
         method="arap",
-        max_iterations=40,
-        tolerance=0,
         initial_guess=initial_guess,
         lbfgs_memory=lbfgs_memory,
     )
-    deformer.deform(twisted_targets(vertices, handles, degrees=120))
+    deformer.deform(twisted_targets(vertices, handles, degrees=120), interactive=True)
+    assert deformer.stats.result == "interactive" and not deformer.stats.converged
     history = np.array(deformer.stats.energy_history)
     assert (np.diff(history) <= 1e-12 * history[0]).all()
     assert history[-1] < history[0]
-    # With tolerance 0 it stops early only where no descent is left but rounding.
+    # It stops early only where no descent is left but rounding.
     assert len(history) == 41 or history[-2] - history[-1] <= 1e-8 * history[0]
+
+
+@pytest.mark.parametrize("initial_guess", ["rest", "harmonic"])
+def test_arap_converged_energy_never_increases(small_tube, initial_guess):
+    vertices, faces, anchors, handles = small_tube
+    deformer = LaplacianDeformer(
+        vertices, faces, anchors, handles, method="arap", initial_guess=initial_guess
+    )
+    deformer.deform(twisted_targets(vertices, handles, degrees=120))
+    stats = deformer.stats
+    assert stats.result == "converged" and stats.converged
+    assert stats.cg_iterations >= stats.iterations >= 1
+    history = np.array(stats.energy_history)
+    assert len(history) >= 2 and (np.diff(history) <= 1e-12 * history[0]).all()
+    assert stats.energy < history[0]
 
 
 def test_harmonic_initial_guess_starts_near_the_arap_minimum(small_tube):
@@ -68,18 +91,47 @@ def test_harmonic_initial_guess_starts_near_the_arap_minimum(small_tube):
     assert first_energy["harmonic"] < 0.2 * first_energy["rest"]
 
 
-def test_arap_tolerance_stops_early_and_warm_start_keeps_converging(small_tube):
+def test_arap_stops_on_the_largest_vertex_step_and_the_cap_reports_capped(small_tube):
     vertices, faces, anchors, handles = small_tube
-    deformer = LaplacianDeformer(
-        vertices, faces, anchors, handles, method="arap", max_iterations=200, tolerance=1e-3
-    )
     targets = twisted_targets(vertices, handles, degrees=90)
-    deformer.deform(targets)
-    first = deformer.stats
-    assert 1 <= first.iterations < 200
-    energy_after_first = first.energy
-    deformer.deform(targets)
-    assert deformer.stats.energy <= energy_after_first
+    coarse = LaplacianDeformer(vertices, faces, anchors, handles, method="arap", tolerance=1e-2)
+    loose = coarse.deform(targets)
+    fine = LaplacianDeformer(vertices, faces, anchors, handles, method="arap", tolerance=1e-8)
+    tight = fine.deform(targets)
+    assert coarse.stats.converged and fine.stats.converged
+    assert coarse.stats.last_step <= 1e-2 and fine.stats.last_step <= 1e-8
+    assert 1 <= coarse.stats.iterations < fine.stats.iterations
+    assert abs(loose - tight).max() > 1e-6 * diagonal(vertices)
+    # A warm start at the minimum stays there: its first step is under the tolerance.
+    again = fine.deform(targets)
+    assert fine.stats.iterations <= 2
+    assert abs(again - tight).max() <= 1e-7 * diagonal(vertices)
+    capped = LaplacianDeformer(
+        vertices, faces, anchors, handles, method="arap", tolerance=1e-8, max_iterations=2
+    )
+    capped.deform(targets)
+    assert capped.stats.result == "capped" and not capped.stats.converged
+    assert capped.stats.iterations == 2
+
+
+def test_arap_converged_default_matches_a_long_reference(monkeypatch):
+    # A 90° bend of a tube of ~3000 vertices: the reference is 1000 L-BFGS iterations.
+    vertices, faces, index = tube(rings=100, segments=30, height=10.0)
+    anchors, handles = index[0], index[-1]
+    top = vertices[handles].mean(axis=0)
+    turn = rotation([0, 1, 0], 90)
+    arc_end = np.array([20.0 / np.pi, 0.0, 20.0 / np.pi])
+    targets = (vertices[handles] - top) @ turn.T + arc_end
+    converged = LaplacianDeformer(vertices, faces, anchors, handles).deform(targets)
+    interactive_iterations(monkeypatch, 1000)
+    reference = LaplacianDeformer(vertices, faces, anchors, handles)
+    expected = reference.deform(targets, interactive=True)
+    error = np.linalg.norm(converged - expected, axis=1).max()
+    assert error <= 1e-3 * diagonal(vertices)
+    # and the budget a drag gets today is far from it: the test can fail.
+    interactive_iterations(monkeypatch, 10)
+    dragged = reference.deform(targets, warm_start=False, interactive=True)
+    assert np.linalg.norm(dragged - expected, axis=1).max() > 10 * error
 
 
 def test_arap_without_warm_start_is_reproducible(small_tube):
@@ -106,6 +158,7 @@ def libigl_arap(vertices, faces, fixed, fixed_positions, iterations):
 def test_arap_agrees_with_libigl_on_the_botsch_sorkine_cases(name, monkeypatch):
     # libigl's local step is an exact SVD; with exact local steps the iterates match.
     monkeypatch.setattr(arap_energy, "_LOCAL_STEP_TOLERANCE", 1e-5)
+    interactive_iterations(monkeypatch, 10)
     vertices, faces, labels, matrix = read_botsch_case(name)
     anchors, handles = np.flatnonzero(labels == 0), np.flatnonzero(labels == 2)
     targets = vertices[handles] @ matrix[:3, :3].T + matrix[:3, 3]
@@ -124,13 +177,11 @@ def test_arap_agrees_with_libigl_on_the_botsch_sorkine_cases(name, monkeypatch):
         anchors,
         handles,
         method="arap",
-        max_iterations=iterations,
-        tolerance=0,
         initial_guess="rest",
         lbfgs_memory=0,
         keep_negative_weights=True,
     )
-    ours = deformer.deform(targets, warm_start=False)
+    ours = deformer.deform(targets, warm_start=False, interactive=True)
     assert deformer.stats.iterations == iterations
     assert abs(ours - theirs).max() <= 1e-3 * diagonal(vertices)
 
@@ -139,11 +190,12 @@ def test_one_newton_step_local_steps_converge_to_the_exact_local_steps_fixed_poi
     vertices, faces, labels, matrix = read_botsch_case("cactus")
     anchors, handles = np.flatnonzero(labels == 0), np.flatnonzero(labels == 2)
     targets = vertices[handles] @ matrix[:3, :3].T + matrix[:3, 3]
+    interactive_iterations(monkeypatch, 300)
 
     def converged():
-        return LaplacianDeformer(
-            vertices, faces, anchors, handles, method="arap", max_iterations=300, tolerance=0
-        ).deform(targets, warm_start=False)
+        return LaplacianDeformer(vertices, faces, anchors, handles, method="arap").deform(
+            targets, warm_start=False, interactive=True
+        )
 
     one_step = converged()
     monkeypatch.setattr(arap_energy, "_LOCAL_STEP_TOLERANCE", 1e-5)
@@ -151,23 +203,17 @@ def test_one_newton_step_local_steps_converge_to_the_exact_local_steps_fixed_poi
 
 
 @pytest.mark.parametrize("name", ["bar", "cactus"])
-def test_arap_error_after_k_iterations_is_no_worse_than_libigls(name):
+def test_arap_error_after_k_iterations_is_no_worse_than_libigls(name, monkeypatch):
     vertices, faces, labels, _ = read_botsch_case(name)
     constrained = np.flatnonzero(labels != 1)
     center = vertices.mean(axis=0)
     expected = (vertices - center) @ rotation([1, 0, 0], 40).T + center
     for iterations in (1, 5, 20):
         theirs = libigl_arap(vertices, faces, constrained, expected[constrained], iterations)
+        interactive_iterations(monkeypatch, iterations)
         ours = LaplacianDeformer(
-            vertices,
-            faces,
-            [],
-            constrained,
-            method="arap",
-            max_iterations=iterations,
-            tolerance=0,
-            keep_negative_weights=True,
-        ).deform(expected[constrained], warm_start=False)
+            vertices, faces, [], constrained, method="arap", keep_negative_weights=True
+        ).deform(expected[constrained], warm_start=False, interactive=True)
         their_error = abs(theirs - expected).max()
         our_error = abs(ours - expected).max()
         assert our_error <= their_error * 1.001 + 1e-9 * diagonal(vertices)

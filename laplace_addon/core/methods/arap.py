@@ -2,20 +2,32 @@
 
     E(V′) = min_R Σ_i Σ_{j ∈ N(i)} w_ij ‖(v′_i − v′_j) − R_i (v_i − v_j)‖²
 
-(the energy and its local and global steps: arap_energy.py). Minimized over
-the unknowns by local/global iterations on the factored cotangent Laplacian,
-accelerated by L-BFGS with that factor as its initial inverse Hessian
-(lbfgs.py: an unaccelerated step is exactly a local/global iteration), with
-Armijo backtracking, and warm-started from the previous result. A cold start
-begins from the harmonic guess (each handle group's best rotation,
-interpolated over the mesh [Zayer et al. 2005]) or the rest shape.
+(the energy and its local and global steps: arap_energy.py), minimized over the
+unknowns two ways:
+
+- converged (``deform``'s default): trust-region Newton–CG on E(V′)
+  (arap_newton.py) until no vertex moves by more than ``options.tolerance``
+  of the bounding-box diagonal in an iteration, ``options.max_iterations``
+  Newton iterations at most. Its last steps converge quadratically, so that
+  rule lands within a few 1e-6 of the diagonal of the minimum, where a step
+  rule on local/global iterations would stop far from it (they crawl along
+  the slow modes: a step of 1e-5 there leaves errors of 1e-2);
+- interactive (``interactive=True``): INTERACTIVE_ITERATIONS local/global
+  iterations accelerated by L-BFGS with the factor as its initial inverse
+  Hessian (lbfgs.py: an unaccelerated step is exactly a local/global
+  iteration), with Armijo backtracking.
+
+Both start from the previous result (warm start) or, cold, from the harmonic
+guess (each handle group's best rotation, interpolated over the mesh [Zayer et
+al. 2005]) or the rest shape. A converged result does not depend on the start
+beyond the tolerance, so a warm start only saves time.
 
 Negative cotangent weights are raised to zero unless ``keep_negative_weights``
 (arap_energy.py says why).
 
 Inputs: a ``Problem``; ``deform`` takes the (h, 3) handle targets and
-returns the (u, 3) displacement of the unknowns; ``stats`` gets the
-iterations and the energy history.
+returns the (u, 3) displacement of the unknowns; ``stats`` gets what was
+returned (``result``), the iterations and the energy history.
 """
 
 import numpy as np
@@ -84,8 +96,7 @@ class ArapSolver:
         self.previous = None
 
     def deform(self, targets, warm_start=True, interactive=False):
-        """The converged shape (Newton–CG to the step tolerance), or with `interactive`
-        INTERACTIVE_ITERATIONS L-BFGS iterations from the warm start (or first guess)."""
+        """The converged displacement, or with `interactive` INTERACTIVE_ITERATIONS'."""
         options, stats = self.problem.options, self.stats
         state = self._start(targets, warm_start)
         if interactive:
@@ -143,10 +154,7 @@ class ArapSolver:
     def _local_step(self, targets, displacement, previous, step_tolerance=None):
         """E(V′) = min_R E(V′, R) at the displacement d, and its rotations."""
         positions = self._positions(targets, displacement)
-        if step_tolerance is None:
-            rotations, energy = self.terms.local_step(positions, previous)
-        else:
-            rotations, energy = self.terms.local_step(positions, previous, step_tolerance)
+        rotations, energy = self.terms.local_step(positions, previous, step_tolerance)
         return rotations, energy + self._soft_penalty_energy(positions, targets)
 
     def _gradient(self, targets, displacement, loads):
