@@ -13,9 +13,12 @@ all cold from the harmonic first guess:
 - ``newton``: the converged solve (trust-region Newton–CG, arap_newton.py) to the
   step tolerance, as ``deform`` runs it.
 
-The budget is the time of 30 warm L-BFGS iterations (memory 5), measured in the same
-run. Distances are the largest vertex distance from the reference relative to the
-bounding-box diagonal; energies relative to the reference's.
+The budget is the time of 30 warm L-BFGS iterations (memory 5), measured just before
+and after each scheme (their mean). ``solves`` counts back-substitutions: one per
+L-BFGS iteration; one per Newton iteration and per CG iteration (each of which also
+takes a Hessian product, about a local step). Distances are the largest vertex
+distance from the reference relative to the bounding-box diagonal; energies
+relative to the reference's.
 """
 
 import argparse
@@ -77,7 +80,7 @@ class Runner:
     def newton(self, tolerance):
         start = time.perf_counter()
         state = self.solver._start(self.local_targets, False)
-        result = self.solver._newton(state, tolerance, 500)
+        result = self.solver._newton(state, tolerance, self.deformer.options.max_iterations)
         seconds = time.perf_counter() - start
         return self.positions(result.displacement), result, seconds
 
@@ -95,6 +98,48 @@ def reference(runner):
     return positions, energy
 
 
+def budget(runner):
+    """Seconds of 30 warm L-BFGS iterations (memory 5): the target's unit."""
+    runner.lbfgs(30)
+    return runner.lbfgs(30, warm=True)[2]
+
+
+def timed(runner, scheme):
+    """(result of `scheme`(), seconds, budget): the budget measured just before and
+    after, their mean, so a slow spell of the shared machine falls on both alike."""
+    before = budget(runner)
+    result = scheme()
+    seconds = result[-1]
+    return result, seconds, 0.5 * (before + budget(runner))
+
+
+def converged_solve(case, tolerance=None):
+    """The converged solve (``deform``'s default) against the budget and the reference.
+
+    Returns a dict: case, vertices, newton_iterations, cg_iterations, seconds,
+    budget_s, budget_ratio (time / budget), distance (largest vertex distance from
+    the reference / diagonal), energy_ratio (energy / the reference's), converged.
+    """
+    runner = Runner(case)
+    expected, expected_energy = reference(runner)
+    tolerance = runner.deformer.options.tolerance if tolerance is None else tolerance
+    (positions, result, _), seconds, unit = timed(runner, lambda: runner.newton(tolerance))
+    distance = float(np.linalg.norm(positions - expected, axis=1).max()) / runner.deformer.diagonal
+    return {
+        "case": case.name,
+        "vertices": len(case.vertices),
+        "tolerance": tolerance,
+        "newton_iterations": result.iterations,
+        "cg_iterations": result.cg_iterations,
+        "seconds": seconds,
+        "budget_s": unit,
+        "budget_ratio": seconds / unit,
+        "distance": distance,
+        "energy_ratio": result.energy / expected_energy,
+        "converged": result.converged,
+    }
+
+
 def measure(case, tolerances, memories, counts):
     runner = Runner(case)
     expected, expected_energy = reference(runner)
@@ -103,26 +148,30 @@ def measure(case, tolerances, memories, counts):
     def distance(positions):
         return float(np.linalg.norm(positions - expected, axis=1).max()) / diagonal
 
-    runner.lbfgs(30)
-    *_, budget, _ = runner.lbfgs(30, warm=True)
-    print(f"{case.name}: {len(case.vertices)} vertices, budget (30 warm iterations) {budget:.2f} s")
+    print(f"{case.name}: {len(case.vertices)} vertices")
     rows = []
     for memory in memories:
         for count in counts:
-            positions, energy, seconds, taken = runner.lbfgs(count, memory)
-            rows.append((f"lbfgs m={memory}", taken, taken, seconds, distance(positions), energy))
+            (positions, energy, _, taken), seconds, unit = timed(
+                runner, lambda memory=memory, count=count: runner.lbfgs(count, memory)
+            )
+            name = f"lbfgs m={memory}"
+            rows.append((name, taken, taken, seconds, unit, distance(positions), energy))
     for tolerance in tolerances:
-        positions, result, seconds = runner.newton(tolerance)
+        (positions, result, _), seconds, unit = timed(
+            runner, lambda tolerance=tolerance: runner.newton(tolerance)
+        )
         solves = result.iterations + result.cg_iterations
         name = f"newton {tolerance:g}"
-        rows.append((name, result.iterations, solves, seconds, distance(positions), result.energy))
+        row = (name, result.iterations, solves, seconds, unit, distance(positions), result.energy)
+        rows.append(row)
         print(f"  {name}: {result.cg_iterations} CG iterations, converged {result.converged}")
-    print(f"  {'scheme':<15} {'iters':>6} {'solves':>6} {'time':>7} {'x budget':>8} "
+    print(f"  {'scheme':<15} {'iters':>6} {'solves':>6} {'time':>7} {'budget':>7} {'x budget':>8} "
           f"{'distance':>9} {'energy':>9}")  # fmt: skip
-    for name, iterations, solves, seconds, dist, energy in rows:
+    for name, iterations, solves, seconds, unit, dist, energy in rows:
         print(
-            f"  {name:<15} {iterations:>6} {solves:>6} {seconds:>6.2f}s {seconds / budget:>8.2f} "
-            f"{100 * dist:>8.3f}% {energy / expected_energy:>9.6f}"
+            f"  {name:<15} {iterations:>6} {solves:>6} {seconds:>6.2f}s {unit:>6.2f}s "
+            f"{seconds / unit:>8.2f} {100 * dist:>8.3f}% {energy / expected_energy:>9.6f}"
         )
 
 

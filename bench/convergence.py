@@ -15,8 +15,8 @@ Both on the Botsch–Sorkine models, constraints = fixed ∪ handle of the ``.se
 
 libigl: ``arap_solve`` with ``max_iter = 1`` called repeatedly from the rest
 shape with the constraints moved, its plain fixed-count iteration. This
-project: ``deform(targets, warm_start=False)`` with ``max_iterations = k`` and
-``tolerance = 0`` for each k measured (a fresh run per k, so whatever the
+project: ``deform(targets, warm_start=False, interactive=True)`` with the
+interactive solve's fixed L-BFGS count set to each k measured (a fresh run per k, so whatever the
 engine does across iterations — first guess, acceleration — is in use). The
 answer is the smallest measured k at or below libigl's value after 100.
 """
@@ -26,6 +26,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from laplace_addon.core import LaplacianDeformer
+from laplace_addon.core.methods import arap as arap_method
 from laplace_addon.io import transforms
 from laplace_addon.io.selection_files import read_def, read_sel
 
@@ -150,13 +151,20 @@ def compare(name, problem, quick=False):
     counts = project_counts(quick)
     project = []
     handle_targets = targets[np.searchsorted(constrained, handles)]
-    for count in counts:
-        # libigl's energy, negative weights included, so that both minimize the same.
-        deformer = LaplacianDeformer(
-            vertices, triangles, anchors, handles, method="arap",
-            max_iterations=count, tolerance=0.0, keep_negative_weights=True,
-        )  # fmt: skip
-        project.append(measure(deformer.deform(handle_targets, warm_start=False)))
+    budget = arap_method.INTERACTIVE_ITERATIONS
+    try:
+        for count in counts:
+            # The fixed-count L-BFGS iteration is the interactive solve's; libigl's
+            # energy, negative weights included, so that both minimize the same.
+            arap_method.INTERACTIVE_ITERATIONS = count
+            deformer = LaplacianDeformer(
+                vertices, triangles, anchors, handles, method="arap", keep_negative_weights=True
+            )
+            project.append(
+                measure(deformer.deform(handle_targets, warm_start=False, interactive=True))
+            )
+    finally:
+        arap_method.INTERACTIVE_ITERATIONS = budget
 
     reference = libigl[-1]
     reached = [k for k, e in zip(counts, project, strict=True) if e <= reference]

@@ -20,11 +20,14 @@ import numpy as np
 
 from ..core import LaplacianDeformer
 from ..core.affine import transformed
+from ..core.options import default
 from . import lifecycle, stored
 from .checks import as_matrix, check_writable, selection_roles, triangles_of
 from .errors import DeformError
 from .options import deform_options
 from .roles import constraints_from_roles
+
+_ITERATIONS, _TOLERANCE = default("max_iterations"), default("tolerance")
 
 __all__ = ["DeformError", "apply", "bind", "deform_object", "reset", "unbind"]
 
@@ -93,8 +96,8 @@ def deform_object(
     weights="cotangent",
     constraints="hard",
     soft_weight=1.0,
-    iterations=10,
-    tolerance=1e-4,
+    iterations=_ITERATIONS,
+    tolerance=_TOLERANCE,
     keep_negative_weights=False,
     backend=None,
     lse_solver=None,
@@ -112,7 +115,9 @@ def deform_object(
     roi : optional str, vertex group of the only vertices allowed to move
     weights : "cotangent" | "uniform"
     constraints : "hard" | "soft", with `soft_weight` the penalty weight
-    iterations, tolerance : ARAP's iteration cap and relative energy tolerance
+    iterations, tolerance : ARAP's Newton iteration cap and its stopping rule, the
+        largest vertex step relative to the bounding-box diagonal; the defaults
+        converge (``core.options``), the result is never the interactive shape
     keep_negative_weights : ARAP with cotangent weights: keep the negative
         weights of obtuse triangles as libigl does instead of raising them to zero
     backend : "auto" | "cholmod" | "superlu", or None for the add-on preferences

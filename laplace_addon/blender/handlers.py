@@ -42,13 +42,16 @@ def live_objects(scene):
     return [obj for obj in scene.objects if scheduler.is_live(obj)]
 
 
-def update_live_objects(scene, depsgraph, warm_start=None, may_defer=False):
+def update_live_objects(scene, depsgraph, warm_start=None, may_defer=False, interactive=True):
     """Update every live object whose handles moved; failures go to its panel status.
 
-    `may_defer` lets slow solves wait for the scheduler's timer (see ``scheduler.update``).
+    `may_defer` lets slow solves wait for the scheduler's timer (see ``scheduler.update``);
+    `warm_start` and `interactive` as for ``lifecycle.solve_live``.
     """
     for obj in live_objects(scene):
-        scheduler.update(obj, depsgraph, warm_start=warm_start, may_defer=may_defer)
+        scheduler.update(
+            obj, depsgraph, warm_start=warm_start, may_defer=may_defer, interactive=interactive
+        )
 
 
 def note_geometry_updates(depsgraph):
@@ -81,8 +84,8 @@ def on_frame_change(scene, depsgraph):
     if paused():
         return
     with handlers_paused():
-        # No warm start: a rendered frame must not depend on the frames before it.
-        update_live_objects(scene, depsgraph, warm_start=False)
+        # Cold and converged: a rendered frame must not depend on the frames before it.
+        update_live_objects(scene, depsgraph, warm_start=False, interactive=False)
 
 
 def on_live_switched():

@@ -250,12 +250,14 @@ def needs_solve(obj, depsgraph=None):
     return _live_state(obj, depsgraph)[2]
 
 
-def solve_live(obj, depsgraph=None, force=False, warm_start=None):
+def solve_live(obj, depsgraph=None, force=False, warm_start=None, interactive=True):
     """Re-solve a bound object if a handle moved since the last solve. True if it solved.
 
     `warm_start` None follows the preferences (ARAP starts from the previous
-    result, converging faster while dragging); frame changes pass False so a
-    frame's shape does not depend on the frames played before it.
+    result, converging faster while dragging); frame changes pass False and
+    `interactive` False, so a frame's shape is the converged one and does not
+    depend on the frames played before it. `interactive` (a drag) asks the
+    engine for its fast shape (``LaplacianDeformer.deform``).
 
     Raises ``DeformError`` when the object cannot be solved now; the mesh is untouched.
     """
@@ -275,7 +277,7 @@ def solve_live(obj, depsgraph=None, force=False, warm_start=None):
         positions = binding.deformer.rest
     else:
         try:
-            positions = binding.solve(deltas, warm_start=warm_start)
+            positions = binding.solve(deltas, warm_start=warm_start, interactive=interactive)
         except ValueError as error:  # an iterative solve that did not converge
             raise DeformError(f"cannot solve '{obj.name}': {error}") from error
     stored.write_shape(obj, positions)

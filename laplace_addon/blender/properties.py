@@ -15,7 +15,7 @@ means "not recorded"; Add Handle, Bind and Apply record them.
 import bpy
 
 from ..core import CONSTRAINTS, METHODS, WEIGHTS
-from ..core.options import SOFT_WEIGHT_RANGE
+from ..core.options import SOFT_WEIGHT_RANGE, default
 
 _METHOD_ITEMS = {
     "naive": ("Naive", "The report's method: rest Laplacian coordinates, not rotation invariant"),
@@ -112,17 +112,19 @@ class LaplaceDeformSettings(bpy.types.PropertyGroup):
     )
     iterations: bpy.props.IntProperty(
         name="Iterations",
-        description="ARAP: most local/global iterations per solve",
-        default=10,
+        description="ARAP: most Newton iterations of a converged solve (a cap: the tolerance "
+        "decides)",
+        default=default("max_iterations"),
         min=1,
-        soft_max=100,
+        soft_max=1000,
     )
     tolerance: bpy.props.FloatProperty(
         name="Tolerance",
-        description="ARAP: stop once the energy decreases by less than this fraction",
-        default=1e-4,
+        description="ARAP: converged once no vertex moves by more than this fraction of the "
+        "bounding-box diagonal in an iteration",
+        default=default("tolerance"),
         min=0.0,
-        precision=6,
+        precision=7,
     )
     keep_negative_weights: bpy.props.BoolProperty(
         name="Keep Negative Weights",

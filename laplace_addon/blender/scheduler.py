@@ -76,8 +76,10 @@ def report_failure(obj, error):
         print(f"Laplace: {message}")
 
 
-def update(obj, depsgraph, warm_start=None, may_defer=False):
+def update(obj, depsgraph, warm_start=None, may_defer=False, interactive=True):
     """Bring `obj` up to date with its handles; failures go to its status.
+
+    `warm_start` and `interactive` as for ``lifecycle.solve_live``.
 
     With `may_defer` (the depsgraph handler's updates), a slow object whose
     handles moved is left to the timer when Blender is interactive; otherwise
@@ -88,7 +90,7 @@ def update(obj, depsgraph, warm_start=None, may_defer=False):
             if lifecycle.needs_solve(obj, depsgraph):
                 defer(obj)
         else:
-            _solve_timed(obj, depsgraph, warm_start)
+            _solve_timed(obj, depsgraph, warm_start, interactive)
     except DeformError as error:
         report_failure(obj, error)
 
@@ -130,10 +132,10 @@ def pending_names():
     return set(_pending)
 
 
-def _solve_timed(obj, depsgraph, warm_start):
+def _solve_timed(obj, depsgraph, warm_start, interactive=True):
     """``lifecycle.solve_live``, measuring the wall time of a solve that happened."""
     start = perf_counter()
-    if lifecycle.solve_live(obj, depsgraph, warm_start=warm_start):
+    if lifecycle.solve_live(obj, depsgraph, warm_start=warm_start, interactive=interactive):
         _last_solve_seconds[obj.name] = perf_counter() - start
         if is_slow(obj):
             _slow.add(obj.name)

@@ -49,9 +49,12 @@ class Binding:
         """Whether `options` build the same deformer as this binding's (``relevant``)."""
         return self.options.relevant() == options.relevant()
 
-    def solve(self, matrices, warm_start=True):
-        """(n, 3) positions with handle k moved by ``matrices[k]`` from rest."""
-        return self.deformer.deform_affine(matrices, warm_start=warm_start)
+    def solve(self, matrices, warm_start=True, interactive=False):
+        """(n, 3) positions with handle k moved by ``matrices[k]`` from rest.
+
+        `interactive`: the engine's fast shape for a drag instead of the converged one.
+        """
+        return self.deformer.deform_affine(matrices, warm_start=warm_start, interactive=interactive)
 
 
 _bindings = {}

@@ -220,7 +220,7 @@ def _solve(deformer, targets, progress):
     label = (
         "solving"
         if deformer.method != "arap"
-        else f"ARAP (up to {deformer.max_iterations} iterations)"
+        else f"ARAP to convergence (at most {deformer.max_iterations} Newton iterations)"
     )
     with progress.during(0.4, label):
         positions = deformer.deform(targets)

@@ -51,6 +51,7 @@ import dataclasses
 import numpy as np
 
 from .inner import inner
+from .lbfgs import Lbfgs
 
 # The trust region [Nocedal and Wright 2006, Algorithm 4.1]: a step is kept when
 # the energy falls by more than this fraction of the model's prediction; the
@@ -62,6 +63,14 @@ _GROW_ABOVE, _GROW = 0.75, 2.0
 # A rejected step this short (relative to the displacement, in the Q norm) is rounding.
 _ROUNDING = 1e-12
 _MAX_CG_ITERATIONS = 100
+# Curvature pairs of one CG run kept to precondition the next.
+_PAIRS = 40
+
+
+def _negated(function):
+    return lambda vector: -function(vector)
+
+
 # A cell's H_i counts as positive definite when its leading minors exceed this
 # fraction of the matching power of tr(B_i) (scale-free).
 _DEFINITE = 1e-8
@@ -166,7 +175,7 @@ def _times_cross(r, w0, w1, w2):
     return out
 
 
-def steihaug_cg(apply, precondition, norm_matrix, gradient, radius, tolerance, max_iterations):
+def steihaug_cg(apply, precondition, gradient, radius, tolerance, max_iterations, pairs=None):
     """Approximately minimize gᵀp + ½ pᵀHp over ‖p‖_M ≤ radius by preconditioned CG.
 
     Steihaug–Toint: CG on H p = −g preconditioned by M⁻¹, stopped when the
@@ -179,12 +188,12 @@ def steihaug_cg(apply, precondition, norm_matrix, gradient, radius, tolerance, m
     Parameters
     ----------
     apply : (u, 3) → (u, 3), the product with H
-    precondition : (u, 3) → (u, 3), M⁻¹
-    norm_matrix : (u, u) sparse, M (SPD), applied once
+    precondition : (u, 3) → (u, 3), M⁻¹ (SPD)
     gradient : (u, 3) float64, g
     radius : float > 0, the trust region's radius in the M norm
     tolerance : float, the relative residual at which CG stops inside the region
     max_iterations : int ≥ 1
+    pairs : optional list, gets each direction d with positive curvature and H d
 
     Returns
     -------
@@ -192,6 +201,7 @@ def steihaug_cg(apply, precondition, norm_matrix, gradient, radius, tolerance, m
     predicted : float, gᵀp + ½ pᵀHp (< 0 unless g = 0)
     interior : bool, whether CG stopped inside the region on its residual
     iterations : int, products with H taken
+    length : float, ‖p‖_M
     """
     step = np.zeros_like(gradient)
     step_m = np.zeros_like(gradient)  # M p
@@ -206,6 +216,8 @@ def steihaug_cg(apply, precondition, norm_matrix, gradient, radius, tolerance, m
         curved = apply(direction)
         iterations += 1
         curvature = inner(direction, curved)
+        if curvature > 0 and pairs is not None:
+            pairs.append((direction, curved))
         if curvature > 0:
             alpha = product / curvature
             inside = inner(step + alpha * direction, step_m + alpha * direction_m) < radius**2
@@ -217,7 +229,7 @@ def steihaug_cg(apply, precondition, norm_matrix, gradient, radius, tolerance, m
             tau = (-b + np.sqrt(max(b * b - a * c, 0.0))) / a
             step += tau * direction
             residual += tau * curved
-            return step, 0.5 * inner(gradient + residual, step), False, iterations
+            return step, 0.5 * inner(gradient + residual, step), False, iterations, radius
         step += alpha * direction
         step_m += alpha * direction_m
         residual += alpha * curved
@@ -228,7 +240,8 @@ def steihaug_cg(apply, precondition, norm_matrix, gradient, radius, tolerance, m
         beta = product / previous
         direction = beta * direction - preconditioned
         direction_m = beta * direction_m - residual
-    return step, 0.5 * inner(gradient + residual, step), True, iterations
+    length = np.sqrt(max(inner(step, step_m), 0.0))
+    return step, 0.5 * inner(gradient + residual, step), True, iterations, length
 
 
 def converge(
@@ -269,6 +282,7 @@ def converge(
     iterations = cg_iterations = 0
     last_step, converged = np.inf, False
     gradient = None
+    preconditioner = precondition
     while iterations < max_iterations:
         if gradient is None:
             gradient = gradient_at(displacement, rotations)
@@ -281,18 +295,24 @@ def converge(
         if radius is None:
             # The local/global step's length in the Q norm, √(gᵀQ⁻¹g): where the
             # first trust region begins.
-            radius = float(np.sqrt(inner(gradient, precondition(gradient))))
+            radius = float(np.sqrt(inner(gradient, preconditioner(gradient))))
         forcing = min(0.5, np.sqrt(norm / first_norm))
-        step, predicted, interior, taken = steihaug_cg(
-            hessian.apply, precondition, hessian.matrix, gradient, radius, forcing,
-            max_cg_iterations,
-        )  # fmt: skip
+        pairs = []
+        step, predicted, interior, taken, step_norm = steihaug_cg(
+            hessian.apply, preconditioner, gradient, radius, forcing, max_cg_iterations, pairs
+        )
         cg_iterations += taken
+        # The next CG runs preconditioned by Q⁻¹ updated with this run's curvature
+        # pairs (d, H d) [Morales and Nocedal 2000]: they span the slow modes CG
+        # had to find, so the next Newton step need not find them again.
+        update = Lbfgs(_PAIRS, precondition)
+        for direction, curved in pairs[:: max(1, len(pairs) // _PAIRS)][-_PAIRS:]:
+            update.update(direction, curved)
+        preconditioner = _negated(update.direction)
         iterations += 1
         candidate_rotations, candidate_energy = energy_at(displacement + step, rotations)
         # E's gradient and Hessian are 2g and 2H: the model predicts 2·predicted.
         ratio = (candidate_energy - energy) / (2.0 * predicted) if predicted < 0 else -1.0
-        step_norm = float(np.sqrt(inner(step, hessian.matrix @ step)))
         if ratio < _SHRINK_BELOW:
             radius = _SHRINK * step_norm
         elif ratio > _GROW_ABOVE and not interior:

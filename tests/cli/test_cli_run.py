@@ -313,7 +313,8 @@ def test_progress_bar_on_request(tube_case):
                 "--handle", case["handle"], "--rotate", "z", "90", "--progress")
     )  # fmt: skip
     assert "]  10%  binding 288 vertices (arap)" in result.stderr
-    assert "ARAP (up to 10 iterations)" in result.stderr and "solved in" in result.stderr
+    assert "ARAP to convergence (at most 200 Newton iterations)" in result.stderr
+    assert "solved in" in result.stderr
 
 
 # Bad input: exit code, one clear line, and no output ---------------------------------
