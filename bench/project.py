@@ -15,10 +15,11 @@
 - ``targets_naive`` / ``targets_lse``: ``deform(targets, warm_start=False)``, the
   handle given as positions rather than a map (scripts, the CLI): a backend solve,
   or for ``lse`` on large meshes its iterative solve from scratch.
-- ``arap_iteration``: one local/global iteration, warm-started from the previous
-  result (``deform(targets)`` with ``max_iterations=1`` after an untimed one):
-  the cost of every iteration after the first, and of a frame while dragging.
-- ``arap_first_iteration``: ``deform(targets, warm_start=False)`` with one
+- ``arap_iteration``: one L-BFGS local/global iteration, warm-started from the
+  previous result (``deform(targets, interactive=True)`` with the interactive
+  solve's count set to 1, after an untimed one): the cost of every iteration
+  after the first, the unit of a drag's fixed budget.
+- ``arap_first_iteration``: the same cold (``warm_start=False``), one
   iteration: the first guess (whatever the engine uses) plus one iteration,
   what a cold one-iteration solve costs beside libigl's from the rest shape.
 - ``floor_naive``: the raw backend solve of three right-hand sides of the naive
@@ -30,9 +31,24 @@ Only the update phases import ``bpy``, so the engine phases' memory is measured
 in processes that hold the engine alone.
 """
 
+import contextlib
+
 import numpy as np
 
 from laplace_addon.core import LaplacianDeformer, cotangent_laplacian, factorize, row_normalized
+from laplace_addon.core.methods import arap as arap_method
+
+
+@contextlib.contextmanager
+def one_interactive_iteration():
+    """``deform(interactive=True)`` runs a single L-BFGS iteration meanwhile."""
+    saved = arap_method.INTERACTIVE_ITERATIONS
+    arap_method.INTERACTIVE_ITERATIONS = 1
+    try:
+        yield
+    finally:
+        arap_method.INTERACTIVE_ITERATIONS = saved
+
 
 BIND_METHODS = ("naive", "lse", "arap")
 UPDATE_METHODS = ("naive", "lse")
@@ -120,7 +136,7 @@ class Project:
         elif kind in ("deform", "targets") and method not in self.deformers:
             self.deformers[method] = self.deformer(method)
         elif kind == "arap" and self.arap_one is None:
-            self.arap_one = self.deformer("arap", max_iterations=1, tolerance=0.0)
+            self.arap_one = self.deformer("arap")
         elif kind == "floor" and method not in self.floors:
             self.floors[method] = factorize(self._floor_matrix(method))
             # Three right-hand sides (x, y, z) of the load a handle move produces.
@@ -133,7 +149,8 @@ class Project:
         elif kind == "drag":
             self.live[DRAG_METHOD].reset()
         elif phase == "arap_iteration":
-            self.arap_one.deform(self.targets, warm_start=False)
+            with one_interactive_iteration():
+                self.arap_one.deform(self.targets, warm_start=False, interactive=True)
 
     def run(self, phase):
         kind, _, method = phase.partition("_")
@@ -148,10 +165,11 @@ class Project:
         elif kind == "targets":
             # Cold: an iterative solve would start from the previous sample's answer.
             self.deformers[method].deform(self.targets, warm_start=False)
-        elif phase == "arap_iteration":
-            self.result = self.arap_one.deform(self.targets, warm_start=True)
-        elif phase == "arap_first_iteration":
-            self.result = self.arap_one.deform(self.targets, warm_start=False)
+        elif phase in ("arap_iteration", "arap_first_iteration"):
+            with one_interactive_iteration():
+                self.result = self.arap_one.deform(
+                    self.targets, warm_start=phase == "arap_iteration", interactive=True
+                )
         else:
             self.floors[method].solve(self.floor_rhs)
 

@@ -124,7 +124,7 @@ def growth(cases):
     return result
 
 
-def targets(cases, convergence):
+def targets(cases, convergence, converged_solve=()):
     """Each target with its value per qualifying case and whether it is met."""
     result = []
     large = [case for case in cases if case["vertices"] >= TARGET_MIN_VERTICES]
@@ -157,6 +157,20 @@ def targets(cases, convergence):
             CONVERGENCE_LIMIT,
             values,
             "no convergence model measured",
+        )
+    )
+    # The converged solve's time in units of 30 warm iterations, where it lands
+    # within 0.1% of the reference (None, never met, where it does not).
+    values = {
+        row["case"]: row["budget_ratio"] if row["distance"] <= 1e-3 else None
+        for row in converged_solve
+    }
+    result.append(
+        _target(
+            "ARAP converged solve within 0.1% of the reference, × 30 warm iterations ≤ 1",
+            1.0,
+            values,
+            "no converged solve measured",
         )
     )
     return result
@@ -321,6 +335,28 @@ def convergence_table(result):
     return markdown_table(header, rows)
 
 
+def converged_solve_table(result):
+    rows = [
+        [
+            row["case"],
+            f"{row['vertices']:,}",
+            str(row["newton_iterations"]),
+            str(row["cg_iterations"]),
+            _seconds(row["seconds"]),
+            _seconds(row["budget_s"]),
+            _ratio(row["budget_ratio"]),
+            f"{100 * row['distance']:.4f}%",
+            f"{row['energy_ratio']:.6f}",
+        ]
+        for row in result.get("converged_solve", [])
+    ]
+    header = [
+        "case", "vertices", "Newton it.", "CG it.", "time", "30 warm it.", "× 30 warm it.",
+        "distance / diagonal", "energy / reference",
+    ]  # fmt: skip
+    return markdown_table(header, rows)
+
+
 def _sampling(meta):
     counts = f"medians of {meta['repeats']} samples per phase, {meta['bind_repeats']} for binds"
     if "fast_repeats" in meta:  # absent from runs before fast phases were resampled
@@ -382,4 +418,11 @@ def render(result):
         parts += ["", f"Convergence: skipped ({result['convergence']['skipped']})"]
     else:
         parts += ["", "ARAP convergence:", convergence_table(result)]
+    if result.get("converged_solve"):
+        parts += [
+            "",
+            "ARAP converged solve (target: ≤ 0.1% of the diagonal from a 1000-iteration "
+            "reference in ≤ the time of 30 warm iterations):",
+            converged_solve_table(result),
+        ]
     return "\n".join(parts)

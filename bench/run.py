@@ -10,7 +10,7 @@ import sys
 
 import numpy as np
 
-from . import convergence, meshes, report
+from . import arap_convergence, convergence, meshes, report
 from .timing import memory_in_fresh_process, sample, samples
 from .worker import system_class
 
@@ -50,6 +50,22 @@ def cases(options):
     elif options.scan:
         log(f"igea: {igea} not found, skipped")
     return result
+
+
+def converged_solves(options):
+    """ARAP's converged solve on each tube and, with the scan, the held-out armadillo.
+
+    Its time against 30 warm L-BFGS iterations measured around it, and its
+    distance from a 1000-iteration reference (bench/arap_convergence.py).
+    """
+    cases = [meshes.tube(size) for size in options.sizes]
+    if options.scan:
+        cases += list(arap_convergence.cases(["armadillo"]))
+    rows = []
+    for case in cases:
+        log(f"converged solve: {case.name}")
+        rows.append(arap_convergence.converged_solve(case))
+    return rows
 
 
 def warm_up():
@@ -192,8 +208,12 @@ def run(options):
     if options.convergence:
         log("convergence")
         result["convergence"] = convergence.run(quick=options.quick)
+        result["converged_solve"] = converged_solves(options)
     else:
         result["convergence"] = {"skipped": "--no-convergence"}
+        result["converged_solve"] = []
     result["growth"] = report.growth(result["cases"])
-    result["targets"] = report.targets(result["cases"], result["convergence"])
+    result["targets"] = report.targets(
+        result["cases"], result["convergence"], result["converged_solve"]
+    )
     return result

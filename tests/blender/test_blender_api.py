@@ -7,6 +7,9 @@ from mathutils import Euler, Matrix
 
 import laplace_addon
 from laplace_addon.blender import mesh_io
+from laplace_addon.blender.checks import triangles_of
+from laplace_addon.core import LaplacianDeformer
+from laplace_addon.core.methods import arap as arap_method
 
 from .conftest import make_strip
 
@@ -106,3 +109,28 @@ def test_lse_solver_choice_gives_the_same_mesh(strip):
     np.testing.assert_allclose(results["iterative"], results["direct"], atol=1e-5)
     # The preferences' choice when none is given: the defaults here (no add-on enabled).
     assert laplace_addon.deform_object(strip, "fixed", turn, method="lse")["lse_solver"] == "direct"
+
+
+def test_deform_object_defaults_are_converged(strip, monkeypatch):
+    # The reference: 1000 L-BFGS iterations of the engine on the same mesh and targets.
+    rest = mesh_io.read_positions(strip.data)
+    fixed = mesh_io.vertex_group_indices(strip, "fixed")
+    tip = mesh_io.vertex_group_indices(strip, "tip")
+    turn = Matrix.Translation((0.0, 0.0, 1.0)) @ Euler((1.2, 0.0, 0.3)).to_matrix().to_4x4()
+
+    info = laplace_addon.deform_object(strip, anchors="fixed", handles={"tip": turn})
+
+    moved = mesh_io.read_positions(strip.data)
+    assert info["stats"]["result"] == "converged" and info["stats"]["converged"]
+    targets = rest[tip] @ np.array(turn.to_3x3()).T + np.array(turn.translation)
+    triangles = triangles_of(strip)
+    reference = LaplacianDeformer(rest, triangles, fixed, tip)
+    monkeypatch.setattr(arap_method, "INTERACTIVE_ITERATIONS", 1000)
+    expected = reference.deform(targets, interactive=True)
+    diagonal = np.linalg.norm(np.ptp(rest, axis=0))
+    error = np.linalg.norm(moved - expected, axis=1).max()
+    assert error <= 1e-3 * diagonal
+    # Today's drag budget is measurably off on the same edit: the comparison can fail.
+    monkeypatch.setattr(arap_method, "INTERACTIVE_ITERATIONS", 10)
+    dragged = reference.deform(targets, warm_start=False, interactive=True)
+    assert np.linalg.norm(dragged - expected, axis=1).max() > 3 * error

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from laplace_addon.core import LaplacianDeformer
+from laplace_addon.core.methods import arap as arap_method
 from laplace_addon.io import transforms
 from tests.meshes import shared_mesh_path as shared_mesh
 from tests.meshes import tube
@@ -471,3 +472,29 @@ def test_y_up_converts_only_where_a_mesh_file_meets_a_blend(tube_case):
                                rest[index[-1]], atol=1e-5)  # fmt: skip
     np.testing.assert_allclose(read_obj_vertices(folder / "back.obj")[index[0]],
                                rest[index[0]], atol=1e-5)  # fmt: skip
+
+
+def test_cli_default_arap_is_converged(tube_case, monkeypatch):
+    # The reference: 1000 L-BFGS iterations of the engine on the same edit.
+    case = tube_case
+    output = case["dir"] / "bent.obj"
+    ok(
+        run_cli(case["mesh"], "-o", output, "--anchors", case["anchors"], "--handle",
+                case["handle"], "--rotate", "y", "80", "--translate", "2", "0", "-1")
+    )  # fmt: skip
+    rest, index = case["vertices"], case["index"]
+    top = index[-1]
+    motion = transforms.translation([2.0, 0.0, -1.0]) @ transforms.about(
+        transforms.rotation(transforms.axis_vector("y"), 80), rest[top].mean(axis=0)
+    )
+    monkeypatch.setattr(arap_method, "INTERACTIVE_ITERATIONS", 1000)
+    reference = LaplacianDeformer(rest, case["faces"], index[0], top)
+    expected = reference.deform(transforms.apply_affine(motion, rest[top]), interactive=True)
+    diagonal = np.linalg.norm(np.ptp(rest, axis=0))
+    error = np.linalg.norm(read_obj_vertices(output) - expected, axis=1).max()
+    assert error <= 1e-3 * diagonal
+    monkeypatch.setattr(arap_method, "INTERACTIVE_ITERATIONS", 10)
+    dragged = reference.deform(
+        transforms.apply_affine(motion, rest[top]), warm_start=False, interactive=True
+    )
+    assert np.linalg.norm(dragged - expected, axis=1).max() > 3 * error

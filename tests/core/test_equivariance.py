@@ -54,7 +54,7 @@ def random_tube(seed):
 def test_results_are_translation_and_scale_equivariant_and_finite(options, backend):
     for seed, (scale, offset) in enumerate(FRAMES):
         vertices, faces, anchors, handles, targets = random_tube(seed)
-        options = {**options, "backend": backend, "tolerance": 0.0}
+        options = {**options, "backend": backend}
         unit = LaplacianDeformer(vertices, faces, anchors, handles, **options).deform(targets)
         placed = LaplacianDeformer(
             vertices * scale + offset, faces, anchors, handles, **options

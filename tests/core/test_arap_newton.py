@@ -1,0 +1,76 @@
+"""Newton–CG for ARAP (arap_newton.py): the Hessian product and the trust-region CG."""
+
+import numpy as np
+import pytest
+
+from laplace_addon.core import LaplacianDeformer
+from laplace_addon.core.arap_newton import steihaug_cg
+from tests.meshes import tube, twisted_targets
+
+
+@pytest.fixture(scope="module")
+def bent():
+    """A solver part-way through a 120° twist: rotations far from the identity."""
+    vertices, faces, index = tube(rings=20, segments=12, height=6.0)
+    deformer = LaplacianDeformer(vertices, faces, index[0], index[-1])
+    solver = deformer._solver
+    targets = (twisted_targets(vertices, index[-1], degrees=120) - deformer._origin) / (
+        deformer._unit
+    )
+    displacement, _, _ = solver._lbfgs(solver._start(targets, False), 5)
+    return solver, targets, displacement
+
+
+def exact_gradient(solver, targets, displacement):
+    """Half the gradient of E(V′) = min_R E(V′, R), rotations refined to rounding."""
+    rotations, _ = solver._local_step(targets, displacement, None, 1e-14)
+    rotations, _ = solver._local_step(targets, displacement, rotations, 1e-14)
+    return solver._gradient(targets, displacement, solver.terms.loads(rotations)), rotations
+
+
+def test_hessian_product_matches_finite_differences_of_the_gradient(bent):
+    solver, targets, displacement = bent
+    _, rotations = exact_gradient(solver, targets, displacement)
+    solver.hessian.at(solver._positions(targets, displacement), rotations)
+    direction = np.random.default_rng(1).standard_normal(displacement.shape)
+    product = solver.hessian.apply(direction)
+    step = 1e-5
+    difference = (
+        exact_gradient(solver, targets, displacement + step * direction)[0]
+        - exact_gradient(solver, targets, displacement - step * direction)[0]
+    ) / (2 * step)
+    assert np.linalg.norm(product - difference) <= 1e-6 * np.linalg.norm(difference)
+    # The rotations' part is what Newton adds to the global step's matrix: not negligible.
+    frozen = solver.system.matrix @ direction
+    assert np.linalg.norm(frozen - difference) >= 1e-2 * np.linalg.norm(difference)
+
+
+def test_steihaug_cg_solves_inside_the_region_and_stops_on_its_boundary():
+    rng = np.random.default_rng(2)
+    basis = np.linalg.qr(rng.standard_normal((12, 12)))[0]
+    curvature = basis @ np.diag(np.linspace(0.1, 10, 12)) @ basis.T
+    gradient = rng.standard_normal((4, 3))
+
+    def apply(vector):
+        return (curvature @ vector.ravel()).reshape(4, 3)
+
+    solution = -np.linalg.solve(curvature, gradient.ravel()).reshape(4, 3)
+    step, predicted, interior, _, length = steihaug_cg(
+        apply, lambda vector: vector, gradient, 1e6, 1e-12, 50
+    )
+    assert interior and np.allclose(step, solution, atol=1e-9)
+    assert np.isclose(predicted, np.vdot(gradient, step) + 0.5 * np.vdot(step, apply(step)))
+    assert np.isclose(length, np.linalg.norm(step))
+    radius = 0.5 * np.linalg.norm(solution)
+    step, predicted, interior, _, length = steihaug_cg(
+        apply, lambda vector: vector, gradient, radius, 1e-12, 50
+    )
+    assert not interior and np.isclose(np.linalg.norm(step), radius) and predicted < 0
+    # Negative curvature: the step runs to the boundary along a descent direction.
+    indefinite = curvature - 5.0 * np.eye(12)
+    step, predicted, interior, _, _ = steihaug_cg(
+        lambda vector: (indefinite @ vector.ravel()).reshape(4, 3),
+        lambda vector: vector, gradient, 1.0, 1e-12, 50,
+    )  # fmt: skip
+    assert not interior and np.isclose(np.linalg.norm(step), 1.0)
+    assert np.vdot(gradient, step) < 0 and predicted < 0
