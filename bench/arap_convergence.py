@@ -69,13 +69,13 @@ class Runner:
         return positions
 
     def lbfgs(self, iterations, memory=5, warm=False):
-        """(positions, energy, seconds) after `iterations` L-BFGS iterations."""
+        """(positions, energy, iterations taken, seconds) after `iterations` L-BFGS iterations."""
         start = time.perf_counter()
         state = self.solver._start(self.local_targets, warm)
         displacement, rotations, history = self.solver._lbfgs(state, iterations, memory)
         seconds = time.perf_counter() - start
         self.solver.previous = (displacement, rotations)
-        return self.positions(displacement), history[-1], seconds, len(history) - 1
+        return self.positions(displacement), history[-1], len(history) - 1, seconds
 
     def newton(self, tolerance):
         start = time.perf_counter()
@@ -101,7 +101,7 @@ def reference(runner):
 def budget(runner):
     """Seconds of 30 warm L-BFGS iterations (memory 5): the target's unit."""
     runner.lbfgs(30)
-    return runner.lbfgs(30, warm=True)[2]
+    return runner.lbfgs(30, warm=True)[-1]
 
 
 def timed(runner, scheme):
@@ -152,7 +152,7 @@ def measure(case, tolerances, memories, counts):
     rows = []
     for memory in memories:
         for count in counts:
-            (positions, energy, _, taken), seconds, unit = timed(
+            (positions, energy, taken, _), seconds, unit = timed(
                 runner, lambda memory=memory, count=count: runner.lbfgs(count, memory)
             )
             name = f"lbfgs m={memory}"

@@ -50,7 +50,7 @@ def update_live_objects(scene, depsgraph, warm_start=None, may_defer=False, inte
     """
     for obj in live_objects(scene):
         scheduler.update(
-            obj, depsgraph, warm_start=warm_start, may_defer=may_defer, interactive=interactive
+            obj, depsgraph, warm_start=warm_start, may_defer=may_defer, fast_shape=interactive
         )
 
 

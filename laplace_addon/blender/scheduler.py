@@ -76,10 +76,10 @@ def report_failure(obj, error):
         print(f"Laplace: {message}")
 
 
-def update(obj, depsgraph, warm_start=None, may_defer=False, interactive=True):
+def update(obj, depsgraph, warm_start=None, may_defer=False, fast_shape=True):
     """Bring `obj` up to date with its handles; failures go to its status.
 
-    `warm_start` and `interactive` as for ``lifecycle.solve_live``.
+    `warm_start`, and `fast_shape` as `interactive`, as for ``lifecycle.solve_live``.
 
     With `may_defer` (the depsgraph handler's updates), a slow object whose
     handles moved is left to the timer when Blender is interactive; otherwise
@@ -90,7 +90,7 @@ def update(obj, depsgraph, warm_start=None, may_defer=False, interactive=True):
             if lifecycle.needs_solve(obj, depsgraph):
                 defer(obj)
         else:
-            _solve_timed(obj, depsgraph, warm_start, interactive)
+            _solve_timed(obj, depsgraph, warm_start, fast_shape)
     except DeformError as error:
         report_failure(obj, error)
 
@@ -132,10 +132,10 @@ def pending_names():
     return set(_pending)
 
 
-def _solve_timed(obj, depsgraph, warm_start, interactive=True):
+def _solve_timed(obj, depsgraph, warm_start, fast_shape=True):
     """``lifecycle.solve_live``, measuring the wall time of a solve that happened."""
     start = perf_counter()
-    if lifecycle.solve_live(obj, depsgraph, warm_start=warm_start, interactive=interactive):
+    if lifecycle.solve_live(obj, depsgraph, warm_start=warm_start, interactive=fast_shape):
         _last_solve_seconds[obj.name] = perf_counter() - start
         if is_slow(obj):
             _slow.add(obj.name)
