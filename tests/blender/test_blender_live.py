@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from mathutils import Euler, Matrix
 
-from laplace_addon.blender import mesh_io
+from laplace_addon.blender import lifecycle, mesh_io
 
 from .conftest import activate, bound_names, make_strip, set_up_handles
 
@@ -438,3 +438,23 @@ def test_linear_methods_follow_the_empty_through_precomputed_responses(addon, me
         (rest[tip] - centroid) @ matrix[:3, :3].T + np.array(empty.location), warm_start=False
     )
     assert np.abs(mesh_io.read_positions(obj.data) - expected).max() <= 1e-5
+
+
+def test_a_drag_shows_the_interactive_shape_and_a_frame_the_converged_one(bound_strip):
+    obj, empty = bound_strip
+    scene = bpy.context.scene
+    stats = lifecycle.current_binding(obj).deformer.stats
+    empty.rotation_euler = Euler((0.0, np.radians(80.0), 0.0))
+    empty.location.z += 1.0
+    empty.keyframe_insert("rotation_euler", frame=4)
+    empty.keyframe_insert("location", frame=4)
+    shapes = []
+    for lift in (0.5, -1.5):
+        empty.location.z += lift  # a drag away from the keyed pose
+        bpy.context.view_layer.update()
+        assert stats.result == "interactive"
+        scene.frame_set(4)
+        assert stats.result == "converged" and stats.converged
+        shapes.append(mesh_io.read_positions(obj.data))
+    # The frame's shape does not depend on the drags before it.
+    np.testing.assert_array_equal(shapes[0], shapes[1])
