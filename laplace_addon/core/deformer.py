@@ -68,10 +68,10 @@ class DeformerStats:
     latest ``deform`` (0 when it needed no solve); for ``arap``'s converged
     solve, its Hessian products (arap_newton.py).
 
-    ``result`` says what the latest ``deform`` returned: "converged" (its
-    stopping rule held), "capped" (``max_iterations`` reached first),
-    "interactive" (``interactive=True``: ``arap``'s fixed budget) or "exact"
-    (a direct method's solution; the handles at rest for every method).
+    ``result`` says what the latest ``deform`` returned: "converged" (``arap``'s
+    stopping rule held; ``naive`` and ``lse`` always, their system solved; the
+    handles at rest, the rest shape), "capped" (``arap``: ``max_iterations``
+    reached first) or "interactive" (``interactive=True``: ``arap``'s fixed budget).
     ``iterations`` are ``arap``'s Newton iterations of a converged solve or its
     L-BFGS iterations of an interactive one; ``converged`` whether the stopping
     rule held; ``last_step`` the last iteration's largest vertex move relative
@@ -426,7 +426,7 @@ class LaplacianDeformer:
         self.stats.iterations = 0
         self.stats.cg_iterations = 0
         self.stats.energy_history = []
-        self.stats.result, self.stats.converged, self.stats.last_step = "exact", True, 0.0
+        self.stats.result, self.stats.converged, self.stats.last_step = "converged", True, 0.0
         solver = self._solver
         if not (targets - self.rest[self.handles]).any():
             # With the handles at rest the rest shape is every method's solution (for
