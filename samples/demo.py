@@ -167,6 +167,8 @@ def main(argv=None):
         empty = scenes.rig(obj, scenes.suzanne_pivot(rest), empty_name="Head")
         empty.rotation_euler = (0.0, np.radians(arguments.degrees), 0.0)
         bpy.context.view_layer.update()
+        # The update shows the drag's interactive shape; a frame change converges it.
+        bpy.context.scene.frame_set(bpy.context.scene.frame_current)
         bpy.ops.wm.save_as_mainfile(filepath=str(out / "suzanne.blend"))
 
     print(f"\nDemo written to {out}/:")

@@ -42,7 +42,7 @@ def live_objects(scene):
     return [obj for obj in scene.objects if scheduler.is_live(obj)]
 
 
-def update_live_objects(scene, depsgraph, warm_start=None, may_defer=False, interactive=True):
+def update_live_objects(scene, depsgraph, warm_start=None, may_defer=False, interactive=False):
     """Update every live object whose handles moved; failures go to its panel status.
 
     `may_defer` lets slow solves wait for the scheduler's timer (see ``scheduler.update``);
@@ -75,7 +75,7 @@ def on_depsgraph_update(scene, depsgraph):
     if paused():
         return
     with handlers_paused():
-        update_live_objects(scene, depsgraph, may_defer=True)
+        update_live_objects(scene, depsgraph, may_defer=True, interactive=True)  # a drag
 
 
 @persistent
@@ -85,7 +85,7 @@ def on_frame_change(scene, depsgraph):
         return
     with handlers_paused():
         # Cold and converged: a rendered frame must not depend on the frames before it.
-        update_live_objects(scene, depsgraph, warm_start=False, interactive=False)
+        update_live_objects(scene, depsgraph, warm_start=False)
 
 
 def on_live_switched():

@@ -250,19 +250,24 @@ def needs_solve(obj, depsgraph=None):
     return _live_state(obj, depsgraph)[2]
 
 
-def solve_live(obj, depsgraph=None, force=False, warm_start=None, interactive=True):
+def solve_live(obj, depsgraph=None, force=False, warm_start=None, interactive=False):
     """Re-solve a bound object if a handle moved since the last solve. True if it solved.
 
     `warm_start` None follows the preferences (ARAP starts from the previous
-    result, converging faster while dragging); frame changes pass False and
-    `interactive` False, so a frame's shape is the converged one and does not
-    depend on the frames played before it. `interactive` (a drag) asks the
-    engine for its fast shape (``LaplacianDeformer.deform``).
+    result, converging faster while dragging); frame changes pass False, so a
+    frame's shape does not depend on the frames played before it. `interactive`
+    (a drag: the depsgraph handler and its timer) asks the engine for its fast
+    shape (``LaplacianDeformer.deform``); every other solve is converged.
 
     Raises ``DeformError`` when the object cannot be solved now; the mesh is untouched.
     """
     settings = obj.laplace_deform
     deltas, local_matrices, due = _live_state(obj, depsgraph)
+    shown = session.lookup_any(obj)
+    # A drag's interactive shape is converged by the next frame change or render.
+    due = due or (
+        not interactive and shown is not None and shown.deformer.stats.result == "interactive"
+    )
     if not due and not force:
         if settings.status:  # the object is solvable again and its shape current
             with handlers_paused():

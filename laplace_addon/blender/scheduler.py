@@ -76,7 +76,7 @@ def report_failure(obj, error):
         print(f"Laplace: {message}")
 
 
-def update(obj, depsgraph, warm_start=None, may_defer=False, fast_shape=True):
+def update(obj, depsgraph, warm_start=None, may_defer=False, fast_shape=False):
     """Bring `obj` up to date with its handles; failures go to its status.
 
     `warm_start`, and `fast_shape` as `interactive`, as for ``lifecycle.solve_live``.
@@ -121,7 +121,7 @@ def solve_pending():
             try:
                 # No depsgraph: the original objects hold the matrices the last
                 # evaluation flushed back, the latest pose of each Empty.
-                _solve_timed(obj, None, None)
+                _solve_timed(obj, None, None, fast_shape=True)  # a deferred drag
             except DeformError as error:
                 report_failure(obj, error)
     return None
@@ -132,7 +132,7 @@ def pending_names():
     return set(_pending)
 
 
-def _solve_timed(obj, depsgraph, warm_start, fast_shape=True):
+def _solve_timed(obj, depsgraph, warm_start, fast_shape=False):
     """``lifecycle.solve_live``, measuring the wall time of a solve that happened."""
     start = perf_counter()
     if lifecycle.solve_live(obj, depsgraph, warm_start=warm_start, interactive=fast_shape):

@@ -222,11 +222,12 @@ def steihaug_cg(apply, precondition, gradient, radius, tolerance, max_iterations
             alpha = product / curvature
             inside = inner(step + alpha * direction, step_m + alpha * direction_m) < radius**2
         if curvature <= 0 or not inside:
-            # To the boundary: ‖p + τ d‖_M = radius, τ ≥ 0.
+            # To the boundary: ‖p + τ d‖_M = radius, τ ≥ 0, as τ² + 2βτ + γ = 0 divided
+            # by ‖d‖²_M first, so that no square of a squared length is formed.
             a = inner(direction, direction_m)
-            b = inner(step, direction_m)
-            c = inner(step, step_m) - radius**2
-            tau = (-b + np.sqrt(max(b * b - a * c, 0.0))) / a
+            beta = inner(step, direction_m) / a
+            gamma = (inner(step, step_m) - radius**2) / a
+            tau = -beta + np.sqrt(max(beta * beta - gamma, 0.0))
             step += tau * direction
             residual += tau * curved
             return step, 0.5 * inner(gradient + residual, step), False, iterations, radius
@@ -295,7 +296,7 @@ def converge(
         if radius is None:
             # The local/global step's length in the Q norm, √(gᵀQ⁻¹g): where the
             # first trust region begins.
-            radius = float(np.sqrt(inner(gradient, preconditioner(gradient))))
+            radius = np.sqrt(inner(gradient, preconditioner(gradient)))
         forcing = min(0.5, np.sqrt(norm / first_norm))
         pairs = []
         step, predicted, interior, taken, step_norm = steihaug_cg(
@@ -317,7 +318,7 @@ def converge(
             radius = _SHRINK * step_norm
         elif ratio > _GROW_ABOVE and not interior:
             radius = _GROW * radius
-        largest_move = float(np.sqrt((step**2).sum(axis=1).max())) / diagonal
+        largest_move = float(np.sqrt((step**2).sum(axis=1).max()) / diagonal)
         if ratio <= _ACCEPT_ABOVE:
             # Rejected. The energy is smooth: a step this short that its quadratic
             # model predicts this badly meets rounding, not curvature.

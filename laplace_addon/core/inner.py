@@ -10,5 +10,6 @@ import numpy as np
 
 
 def inner(a, b):
-    """⟨a, b⟩ for arrays `a`, `b` of one shape: float."""
-    return float(np.einsum("i,i->", a.ravel(), b.ravel()))
+    """⟨a, b⟩ for arrays `a`, `b` of one shape: a numpy float64, so that arithmetic
+    on it follows ``np.errstate`` (the deformer stops an overflow by it)."""
+    return np.einsum("i,i->", a.ravel(), b.ravel())

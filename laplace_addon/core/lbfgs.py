@@ -11,6 +11,8 @@ Inputs: gradients and steps are (u, 3) float64 arrays (any shape the inverse
 accepts; inner products are over all entries).
 """
 
+import numpy as np
+
 from .inner import inner
 
 
@@ -43,10 +45,7 @@ class Lbfgs:
 
     def update(self, step, change):
         curvature = inner(step, change)
-        if (
-            self.memory
-            and curvature > 0
-            and curvature**2 > 1e-20 * inner(step, step) * inner(change, change)
-        ):
+        scale = np.sqrt(inner(step, step)) * np.sqrt(inner(change, change))
+        if self.memory and curvature > 1e-10 * scale:
             self.pairs.append((step, change, 1.0 / curvature))
             del self.pairs[: -self.memory]
