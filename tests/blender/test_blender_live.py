@@ -77,9 +77,15 @@ def test_updates_without_motion_do_not_solve(bound_strip):
 
     obj.location.x += 0.0  # tags the object: an update that changes nothing
     bpy.context.view_layer.update()
-    bpy.context.scene.frame_set(bpy.context.scene.frame_current)
-
     assert _deform_calls(obj) == calls
+    # A frame change solves once more, to converge the drag's interactive shape; then
+    # nothing moved and nothing is solved again.
+    bpy.context.scene.frame_set(bpy.context.scene.frame_current)
+    assert _deform_calls(obj) == calls + 1
+    obj.location.x += 0.0
+    bpy.context.view_layer.update()
+    bpy.context.scene.frame_set(bpy.context.scene.frame_current)
+    assert _deform_calls(obj) == calls + 1
 
 
 def _deform_calls(obj):
