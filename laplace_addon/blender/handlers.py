@@ -49,13 +49,16 @@ def live_objects(scene):
     ]
 
 
-def update_live_objects(scene, depsgraph, warm_start=None, may_defer=False):
+def update_live_objects(scene, depsgraph, warm_start=None, may_defer=False, interactive=False):
     """Update every live object whose handles moved; failures go to its panel status.
 
-    `may_defer` lets slow solves wait for the scheduler's timer (see ``scheduler.update``).
+    `may_defer` lets slow solves wait for the scheduler's timer (see ``scheduler.update``);
+    `warm_start` and `interactive` as for ``lifecycle.solve_live``.
     """
     for obj in live_objects(scene):
-        scheduler.update(obj, depsgraph, warm_start=warm_start, may_defer=may_defer)
+        scheduler.update(
+            obj, depsgraph, warm_start=warm_start, may_defer=may_defer, fast_shape=interactive
+        )
 
 
 def note_geometry_updates(depsgraph):
@@ -79,7 +82,7 @@ def on_depsgraph_update(scene, depsgraph):
     if paused():
         return
     with handlers_paused():
-        update_live_objects(scene, depsgraph, may_defer=True)
+        update_live_objects(scene, depsgraph, may_defer=True, interactive=True)  # a drag
 
 
 @persistent
@@ -88,7 +91,7 @@ def on_frame_change(scene, depsgraph):
     if paused():
         return
     with handlers_paused():
-        # No warm start: a rendered frame must not depend on the frames before it.
+        # Cold and converged: a rendered frame must not depend on the frames before it.
         update_live_objects(scene, depsgraph, warm_start=False)
 
 

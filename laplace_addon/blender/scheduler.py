@@ -86,8 +86,10 @@ def waits_in_edit_mode(obj):
     return True
 
 
-def update(obj, depsgraph, warm_start=None, may_defer=False):
+def update(obj, depsgraph, warm_start=None, may_defer=False, fast_shape=False):
     """Bring `obj` up to date with its handles; failures go to its status.
+
+    `warm_start`, and `fast_shape` as `interactive`, as for ``lifecycle.solve_live``.
 
     With `may_defer` (the depsgraph handler's updates), a slow object whose
     handles moved is left to the timer when Blender is interactive; otherwise
@@ -102,7 +104,7 @@ def update(obj, depsgraph, warm_start=None, may_defer=False):
             else:  # solvable, and its shape is current: an old failure no longer holds
                 lifecycle.set_status(obj, "")
         else:
-            _solve_timed(obj, depsgraph, warm_start)
+            _solve_timed(obj, depsgraph, warm_start, fast_shape)
     except DeformError as error:
         report_failure(obj, error)
 
@@ -133,7 +135,7 @@ def solve_pending():
             try:
                 # No depsgraph: the original objects hold the matrices the last
                 # evaluation flushed back, the latest pose of each Empty.
-                _solve_timed(obj, None, None)
+                _solve_timed(obj, None, None, fast_shape=True)  # a deferred drag
             except DeformError as error:
                 report_failure(obj, error)
     return None
@@ -144,10 +146,10 @@ def pending_names():
     return set(_pending)
 
 
-def _solve_timed(obj, depsgraph, warm_start):
+def _solve_timed(obj, depsgraph, warm_start, fast_shape=False):
     """``lifecycle.solve_live``, measuring the wall time of a solve that happened."""
     start = perf_counter()
-    if lifecycle.solve_live(obj, depsgraph, warm_start=warm_start):
+    if lifecycle.solve_live(obj, depsgraph, warm_start=warm_start, interactive=fast_shape):
         _last_solve_seconds[obj.name] = perf_counter() - start
         if is_slow(obj):
             _slow.add(obj.name)

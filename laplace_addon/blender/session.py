@@ -61,13 +61,18 @@ class Binding:
         """Whether `options` build the same deformer as this binding's (``relevant``)."""
         return self.options.relevant() == options.relevant()
 
-    def solve(self, matrices, warm_start=True):
-        """(n, 3) positions with handle k moved by ``matrices[k]`` (its mirror image by S M S)."""
+    def solve(self, matrices, warm_start=True, interactive=False):
+        """(n, 3) positions with handle k moved by ``matrices[k]`` (its mirror image by S M S).
+
+        `interactive`: the engine's fast shape for a drag instead of the converged one.
+        """
         if self.mirror is not None:
             mirrored = np.concatenate([matrices, mirrored_transforms(self.mirror, matrices)])
             # A last handle whose mirror image it holds itself adds no group.
             matrices = mirrored[: self.deformer.affine_group_count]
-        positions = self.deformer.deform_affine(matrices, warm_start=warm_start)
+        positions = self.deformer.deform_affine(
+            matrices, warm_start=warm_start, interactive=interactive
+        )
         if self.mirror is None:
             return positions
         return symmetrized_keeping(
