@@ -106,3 +106,14 @@ def activate(obj):
         other.select_set(False)
     obj.select_set(True)
     bpy.context.view_layer.objects.active = obj
+
+
+def select_in_edit_mode(obj, indices):
+    """`obj` in Edit Mode with exactly the vertices `indices` selected."""
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.mesh.select_all(action="DESELECT")
+    bpy.ops.object.mode_set(mode="OBJECT")
+    selected = np.zeros(len(obj.data.vertices), dtype=bool)
+    selected[indices] = True
+    obj.data.vertices.foreach_set("select", selected)
+    bpy.ops.object.mode_set(mode="EDIT")

@@ -8,20 +8,14 @@ from mathutils import Matrix
 import laplace_addon
 from laplace_addon.blender import lifecycle, mesh_io, session, stored
 
-from .conftest import activate, bound_names, make_strip, set_up_handles
+from .conftest import activate, bound_names, make_strip, select_in_edit_mode, set_up_handles
 
 
 def test_add_handle_makes_a_group_and_an_empty_from_the_edit_mode_selection(addon):
     obj = make_strip()
     activate(obj)
     tip = mesh_io.vertex_group_indices(obj, "tip")
-    bpy.ops.object.mode_set(mode="EDIT")
-    bpy.ops.mesh.select_all(action="DESELECT")
-    bpy.ops.object.mode_set(mode="OBJECT")
-    selected = np.zeros(len(obj.data.vertices), dtype=bool)
-    selected[tip] = True
-    obj.data.vertices.foreach_set("select", selected)
-    bpy.ops.object.mode_set(mode="EDIT")
+    select_in_edit_mode(obj, tip)
 
     assert bpy.ops.laplace.add_handle() == {"FINISHED"}
 

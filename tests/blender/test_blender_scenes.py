@@ -9,7 +9,7 @@ import pytest
 
 from laplace_addon.blender import mesh_io, scheduler, session
 
-from .conftest import activate, make_strip, set_up_handles
+from .conftest import activate, make_strip, select_in_edit_mode, set_up_handles
 
 
 def positions(obj):
@@ -301,13 +301,7 @@ def test_another_mesh_swapped_in_stops_live_and_keeps_its_shape(bound_strip):
 
 
 def assign_in_edit_mode(obj, group_name, indices):
-    bpy.ops.object.mode_set(mode="EDIT")
-    bpy.ops.mesh.select_all(action="DESELECT")
-    bpy.ops.object.mode_set(mode="OBJECT")
-    selected = np.zeros(len(obj.data.vertices), dtype=bool)
-    selected[indices] = True
-    obj.data.vertices.foreach_set("select", selected)
-    bpy.ops.object.mode_set(mode="EDIT")
+    select_in_edit_mode(obj, indices)
     obj.vertex_groups.active_index = obj.vertex_groups[group_name].index
     bpy.ops.object.vertex_group_assign()
     bpy.ops.object.mode_set(mode="OBJECT")
@@ -341,7 +335,7 @@ def test_add_handle_never_leaves_edit_mode(addon):
     tool_settings = bpy.context.scene.tool_settings
     tool_settings.vertex_group_weight = 0.25  # the user's Assign weight, kept
     tip = mesh_io.vertex_group_indices(obj, "tip")
-    assign_selection(obj, tip)
+    select_in_edit_mode(obj, tip)
     edit_mesh = bmesh.from_edit_mesh(obj.data)
 
     assert bpy.ops.laplace.add_handle() == {"FINISHED"}
@@ -352,17 +346,6 @@ def test_add_handle_never_leaves_edit_mode(addon):
     group = obj.laplace_deform.handles[0].vertex_group
     np.testing.assert_array_equal(mesh_io.vertex_group_indices(obj, group), tip)
     np.testing.assert_array_equal(mesh_io.vertex_group_weights(obj, group)[tip], 1.0)
-
-
-def assign_selection(obj, indices):
-    """Edit Mode with exactly `indices` selected."""
-    bpy.ops.object.mode_set(mode="EDIT")
-    bpy.ops.mesh.select_all(action="DESELECT")
-    bpy.ops.object.mode_set(mode="OBJECT")
-    selected = np.zeros(len(obj.data.vertices), dtype=bool)
-    selected[indices] = True
-    obj.data.vertices.foreach_set("select", selected)
-    bpy.ops.object.mode_set(mode="EDIT")
 
 
 # Small meshes, small moves --------------------------------------------------------------
