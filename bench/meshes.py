@@ -29,6 +29,7 @@ import numpy as np
 
 from laplace_addon.core.validation import repeats_an_index
 from laplace_addon.io import obj_text, transforms
+from laplace_addon.io.ply_vertices import PLY_TYPES
 
 TUBE_RADIUS = 1.0
 TUBE_HEIGHT = 10.0
@@ -176,13 +177,6 @@ def build_case(spec):
 
 # Readers ---------------------------------------------------------------------
 
-_PLY_TYPES = {
-    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
-    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
-    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
-}  # fmt: skip
-
 
 def _ply_header(handle):
     elements = []
@@ -233,7 +227,7 @@ def read_ply(path):
     vertices, triangles = None, []
     for name, count, properties in elements:
         if all(p[0] != "list" for p in properties):
-            dtype = np.dtype([(p[1], "<" + _PLY_TYPES[p[0]]) for p in properties])
+            dtype = np.dtype([(p[1], "<" + PLY_TYPES[p[0]]) for p in properties])
             table = np.frombuffer(data, dtype=dtype, count=count, offset=offset)
             offset += dtype.itemsize * count
             if name == "vertex":
@@ -242,8 +236,8 @@ def read_ply(path):
         if len(properties) != 1:
             raise ValueError(f"{path}: element {name!r} mixes lists and other properties")
         _, count_type, index_type, _ = properties[0]
-        count_dtype = np.dtype("<" + _PLY_TYPES[count_type])
-        index_dtype = np.dtype("<" + _PLY_TYPES[index_type])
+        count_dtype = np.dtype("<" + PLY_TYPES[count_type])
+        index_dtype = np.dtype("<" + PLY_TYPES[index_type])
         if name == "face":
             # Triangle faces are fixed-size records (3, i, j, k): read them as one table.
             record = np.dtype([("count", count_dtype), ("index", index_dtype, 3)])

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 # PLY's type names, old and new, as numpy type codes (the byte order is added per file).
-_TYPES = {
+PLY_TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
     "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
     "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
@@ -100,9 +100,9 @@ def _header(data, name):
             elif words[:1] == ["element"]:
                 elements.append((words[1], int(words[2]), []))
             elif words[:2] == ["property", "list"]:
-                elements[-1][2].append(("list", _TYPES[words[3]], words[4]))
+                elements[-1][2].append(("list", PLY_TYPES[words[3]], words[4]))
             elif words[:1] == ["property"]:
-                elements[-1][2].append(("scalar", _TYPES[words[1]], words[2]))
+                elements[-1][2].append(("scalar", PLY_TYPES[words[1]], words[2]))
         except (IndexError, KeyError, ValueError):
             raise PlyError(f"{name}: PLY header line {number} is malformed: {line!r}") from None
     if file_format not in ("ascii", *_BYTE_ORDERS):
