@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from laplace_addon.core import DeformOptions, LaplacianDeformer
+from laplace_addon.core.solvers import resolve_backend
 from tests.meshes import (
     diagonal,
     read_botsch_case,
@@ -122,7 +123,8 @@ def test_stats_describe_the_bind_and_the_latest_deform(small_tube):
     deformer = LaplacianDeformer(vertices, faces, anchors, handles, method="arap")
     stats = deformer.stats
     assert (stats.method, stats.weights, stats.constraints) == ("arap", "cotangent", "hard")
-    assert stats.backend == "cholmod"
+    # ARAP's global step repeats its solves: auto factors it where solves are fast.
+    assert stats.backend == resolve_backend("auto", solves="many")
     assert stats.vertices == len(vertices) and stats.triangles == len(faces)
     assert stats.unknowns == len(vertices) - len(anchors) - len(handles)
     assert 0 < stats.factor_seconds <= stats.bind_seconds
