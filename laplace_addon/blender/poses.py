@@ -102,8 +102,24 @@ def is_evaluated(obj, depsgraph):
         obj.evaluated_get(depsgraph).is_evaluated
         and not obj.hide_viewport
         and depsgraph.view_layer.objects.get(obj.name) is not None
-        and not any(collection.hide_viewport for collection in obj.users_collection)
+        and _in_a_shown_collection(obj, depsgraph.scene)
     )
+
+
+def _in_a_shown_collection(obj, scene):
+    """Whether a chain of collections, none disabled in viewports, links `obj` to `scene`.
+
+    Disabling a collection disables everything nested in it, so the chain is
+    followed down from the scene's collection (scenes hold few collections).
+    """
+    own = {collection.session_uid for collection in obj.users_collection}
+    pending = [scene.collection]
+    while pending:
+        collection = pending.pop()
+        if collection.session_uid in own:
+            return True
+        pending.extend(child for child in collection.children if not child.hide_viewport)
+    return False
 
 
 def _let_go_of_deleted(handle):

@@ -61,6 +61,16 @@ def exclude_collection(empty):
     bpy.context.view_layer.layer_collection.children["Excluded"].exclude = True
 
 
+def disable_a_parent_collection(empty):
+    outer = bpy.data.collections.new("Rig")
+    inner = bpy.data.collections.new("Controls")
+    bpy.context.scene.collection.children.link(outer)
+    outer.children.link(inner)
+    inner.objects.link(empty)
+    bpy.context.scene.collection.objects.unlink(empty)
+    outer.hide_viewport = True  # disables everything nested in it
+
+
 def move_to_another_scene(empty):
     other = bpy.data.scenes.new("Other")
     other.collection.objects.link(empty)
@@ -76,7 +86,12 @@ def reopen(tmp_path, *objects):
     return [bpy.data.objects[name] for name in names]
 
 
-NOT_EVALUATED = [hide_in_viewports, exclude_collection, move_to_another_scene]
+NOT_EVALUATED = [
+    hide_in_viewports,
+    exclude_collection,
+    disable_a_parent_collection,
+    move_to_another_scene,
+]
 
 
 @pytest.mark.parametrize("hide", NOT_EVALUATED, ids=lambda hide: hide.__name__)
