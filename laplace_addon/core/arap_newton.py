@@ -176,6 +176,15 @@ def _times_cross(r, w0, w1, w2):
 
 
 def steihaug_cg(apply, precondition, gradient, radius, tolerance, max_iterations, pairs=None):
+    """``steihaug_cg_pieces`` run to its end: what it returns."""
+    return finished(
+        steihaug_cg_pieces(apply, precondition, gradient, radius, tolerance, max_iterations, pairs)
+    )
+
+
+def steihaug_cg_pieces(
+    apply, precondition, gradient, radius, tolerance, max_iterations, pairs=None
+):
     """Approximately minimize gᵀp + ½ pᵀHp over ‖p‖_M ≤ radius by preconditioned CG.
 
     Steihaug–Toint: CG on H p = −g preconditioned by M⁻¹, stopped when the
@@ -195,8 +204,10 @@ def steihaug_cg(apply, precondition, gradient, radius, tolerance, max_iterations
     max_iterations : int ≥ 1
     pairs : optional list, gets each direction d with positive curvature and H d
 
-    Returns
-    -------
+    A generator: it yields (None) after each product with H and after each
+    preconditioner solve, so that a caller can spread it over time; its
+    return value (``StopIteration.value``) is
+
     step : (u, 3) float64, p
     predicted : float, gᵀp + ½ pᵀHp (< 0 unless g = 0)
     interior : bool, whether CG stopped inside the region on its residual
@@ -207,6 +218,7 @@ def steihaug_cg(apply, precondition, gradient, radius, tolerance, max_iterations
     step_m = np.zeros_like(gradient)  # M p
     residual = gradient.copy()  # g + H p
     preconditioned = precondition(residual)
+    yield
     direction = -preconditioned
     direction_m = -residual  # M d, since M M⁻¹ r = r
     product = inner(residual, preconditioned)
@@ -214,6 +226,7 @@ def steihaug_cg(apply, precondition, gradient, radius, tolerance, max_iterations
     iterations = 0
     while iterations < max_iterations:
         curved = apply(direction)
+        yield
         iterations += 1
         curvature = inner(direction, curved)
         if curvature > 0 and pairs is not None:
@@ -235,6 +248,7 @@ def steihaug_cg(apply, precondition, gradient, radius, tolerance, max_iterations
         step_m += alpha * direction_m
         residual += alpha * curved
         preconditioned = precondition(residual)
+        yield
         previous, product = product, inner(residual, preconditioned)
         if product <= target:
             break
@@ -245,7 +259,21 @@ def steihaug_cg(apply, precondition, gradient, radius, tolerance, max_iterations
     return step, 0.5 * inner(gradient + residual, step), True, iterations, length
 
 
-def converge(
+def finished(pieces):
+    """Run the generator `pieces` to its end: its return value."""
+    while True:
+        try:
+            next(pieces)
+        except StopIteration as stop:
+            return stop.value
+
+
+def converge(*arguments, **keywords):
+    """``converging`` run to its end: its ``NewtonResult``."""
+    return finished(converging(*arguments, **keywords))
+
+
+def converging(
     hessian,
     precondition,
     gradient_at,
@@ -274,9 +302,11 @@ def converge(
     step_tolerance : float ≥ 0, max_iterations : int ≥ 0 (trial steps, kept or not)
     max_cg_iterations : int, the cap of one inner solve
 
-    Returns
-    -------
-    NewtonResult
+    A generator, resumable between pieces of bounded cost (at most one of:
+    a gradient, a linearization, one CG iteration's Hessian product or
+    preconditioner solve, a trial step's local step): it yields None after
+    each and returns (``StopIteration.value``) the ``NewtonResult``. Nothing
+    it holds is shared with another run, so dropping it midway cancels it.
     """
     history = [energy]
     first_norm = radius = None
@@ -288,7 +318,9 @@ def converge(
         if gradient is None:
             gradient = gradient_at(displacement, rotations)
             norm = np.sqrt(inner(gradient, gradient))
+            yield
             hessian.at(positions_of(displacement), rotations)
+            yield
         if norm == 0.0:
             last_step, converged = 0.0, True
             break
@@ -297,9 +329,10 @@ def converge(
             # The local/global step's length in the Q norm, √(gᵀQ⁻¹g): where the
             # first trust region begins.
             radius = np.sqrt(inner(gradient, preconditioner(gradient)))
+            yield
         forcing = min(0.5, np.sqrt(norm / first_norm))
         pairs = []
-        step, predicted, interior, taken, step_norm = steihaug_cg(
+        step, predicted, interior, taken, step_norm = yield from steihaug_cg_pieces(
             hessian.apply, preconditioner, gradient, radius, forcing, max_cg_iterations, pairs
         )
         cg_iterations += taken
@@ -312,6 +345,7 @@ def converge(
         preconditioner = _negated(update.direction)
         iterations += 1
         candidate_rotations, candidate_energy = energy_at(displacement + step, rotations)
+        yield
         # E's gradient and Hessian are 2g and 2H: the model predicts 2·predicted.
         ratio = (candidate_energy - energy) / (2.0 * predicted) if predicted < 0 else -1.0
         if ratio < _SHRINK_BELOW:

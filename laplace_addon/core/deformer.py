@@ -34,6 +34,7 @@ from .laplacian import cotangent_edge_weights, edge_index, uniform_edge_weights
 from .methods import SOLVERS
 from .options import DeformOptions
 from .problem import Problem
+from .refinement import Refinement
 from .scatter import scatter_sum
 from .solvers import resolve_backend
 
@@ -243,6 +244,8 @@ class LaplacianDeformer:
         self.unknown = self.problem.unknown
         self.stats.unknowns = len(self.unknown)
         self._solver = None
+        self._generation = 0  # deforms and finished refinements so far
+        self._refinable = None  # (targets, local targets) of an interactive arap result
         if len(self.unknown):
             self._solver = SOLVERS[options.method](self.problem, self.stats)
         self.stats.bind_seconds = time.perf_counter() - start
@@ -425,6 +428,9 @@ class LaplacianDeformer:
 
     def _deform(self, targets, warm_start, interactive=False, transforms=None):
         start = time.perf_counter()
+        # Any deform makes an earlier refinement stale (it would overwrite this result).
+        self._generation += 1
+        self._refinable = None
         positions = self.rest.copy()
         positions[self.handles] = targets
         self.stats.iterations = 0
@@ -455,20 +461,64 @@ class LaplacianDeformer:
                     positions[self.unknown] = self.rest[self.unknown] + self._unit * displacement
             except FloatingPointError as error:
                 solver.reset()
-                reach = np.abs(local_targets).max()
-                raise ValueError(
-                    f"the handle targets lie up to {reach:.1e} times the mesh's size from it: "
-                    f"too far to solve in floating point ({error})"
-                ) from error
-            # Energies are quadratic in lengths: back from the solvers' frame.
-            self.stats.energy *= self._unit * self._unit
-            self.stats.energy_history = [
-                energy * self._unit * self._unit for energy in self.stats.energy_history
-            ]
+                raise _too_far(local_targets, error) from error
+            self._energies_to_mesh_units()
+            if self.stats.result == "interactive":
+                self._refinable = (targets, local_targets)
         self.stats.deform_calls += 1
         self.stats.solve_seconds = time.perf_counter() - start
         self.stats.max_residual = self.residual(positions, targets)
         return positions
+
+    def refinement(self):
+        """The converged shape of the last deform, continued from its interactive shape.
+
+        For a drag that stopped: ``arap``'s converged solve (Newton–CG, as a
+        ``deform`` without `interactive` runs it) from the last
+        ``deform(..., interactive=True)``'s result, in pieces of bounded cost to
+        be run whenever there is time (refinement.py). It lands within the
+        tolerance of the cold converged shape for the same targets.
+
+        Returns
+        -------
+        Refinement, whose ``positions`` (n, 3) float64 are set once it finished;
+        ``stats`` then describe it (``result`` "refined", or "capped")
+
+        Raises
+        ------
+        ValueError unless the last deform was an interactive ``arap`` one with
+        the handles off rest (then every other deform gives its final shape).
+        """
+        if self._refinable is None:
+            raise ValueError("nothing to refine: the last deform was not an interactive arap one")
+        targets, local_targets = self._refinable
+        generation = self._generation
+        pieces = self._solver.refinement(local_targets)
+
+        def finish(displacement, seconds):
+            positions = self.rest.copy()
+            positions[self.handles] = targets
+            positions[self.unknown] = self.rest[self.unknown] + self._unit * displacement
+            self._energies_to_mesh_units()
+            self.stats.solve_seconds = seconds
+            self.stats.max_residual = self.residual(positions, targets)
+            # Converged now: nothing is left to refine, and no other refinement of the
+            # same deform may follow from this one's result.
+            self._refinable = None
+            self._generation += 1
+            return positions
+
+        def current():
+            return self._generation == generation
+
+        return Refinement(pieces, finish, current, lambda error: _too_far(local_targets, error))
+
+    def _energies_to_mesh_units(self):
+        # Energies are quadratic in lengths: back from the solvers' frame.
+        self.stats.energy *= self._unit * self._unit
+        self.stats.energy_history = [
+            energy * self._unit * self._unit for energy in self.stats.energy_history
+        ]
 
     def residual(self, positions, handle_targets):
         """Largest distance of an anchor from rest or a handle from its target.
@@ -479,6 +529,14 @@ class LaplacianDeformer:
         gaps.append(positions[self.anchors] - self.rest[self.anchors])
         errors = [np.hypot(np.hypot(gap[:, 0], gap[:, 1]), gap[:, 2]) for gap in gaps]
         return float(max((e.max() for e in errors if len(e)), default=0.0))
+
+
+def _too_far(local_targets, error):
+    reach = np.abs(local_targets).max()
+    return ValueError(
+        f"the handle targets lie up to {reach:.1e} times the mesh's size from it: "
+        f"too far to solve in floating point ({error})"
+    )
 
 
 def _edge_connected_parts(triangles, vertex_count):

@@ -103,16 +103,41 @@ class ArapSolver:
             displacement, rotations, history = self._lbfgs(state, INTERACTIVE_ITERATIONS)
             stats.iterations = len(history) - 1
             stats.result, stats.converged, stats.last_step = "interactive", False, 0.0
-        else:
-            result = self._newton(state, options.tolerance, options.max_iterations)
-            displacement, rotations, history = result.displacement, result.rotations, result.history
-            stats.iterations, stats.cg_iterations = result.iterations, result.cg_iterations
-            stats.converged, stats.last_step = result.converged, result.last_step
-            stats.result = "converged" if result.converged else "capped"
-        self.previous = (displacement, rotations)
-        stats.energy_history = history
-        stats.energy = history[-1]
-        return displacement
+            self.previous = (displacement, rotations)
+            stats.energy_history, stats.energy = history, history[-1]
+            return displacement
+        result = arap_newton.finished(
+            self._newton(state, options.tolerance, options.max_iterations, self.hessian)
+        )
+        return self._keep(result, "converged")
+
+    def refinement(self, targets):
+        """The converged solve continued from the last result, in pieces: a generator.
+
+        It yields None after each piece of bounded cost (``arap_newton.converging``)
+        and returns the converged displacement (u, 3), which becomes the warm
+        start, with ``stats.result`` "refined" (or "capped"). It linearizes with
+        a Hessian of its own, so a deform between two pieces leaves it intact;
+        the warm start it began from is not changed until it finishes.
+        """
+        options = self.problem.options
+        state = self._start(targets, warm_start=True)
+        yield
+        hessian = arap_newton.ReducedHessian(
+            self.terms, self.system.matrix, self.problem.unknown, len(self.problem.rest)
+        )
+        result = yield from self._newton(state, options.tolerance, options.max_iterations, hessian)
+        return self._keep(result, "refined")
+
+    def _keep(self, result, name):
+        """Record a ``NewtonResult`` as the warm start and in ``stats``: its displacement."""
+        stats = self.stats
+        stats.iterations, stats.cg_iterations = result.iterations, result.cg_iterations
+        stats.converged, stats.last_step = result.converged, result.last_step
+        stats.result = name if result.converged else "capped"
+        self.previous = (result.displacement, result.rotations)
+        stats.energy_history, stats.energy = result.history, result.history[-1]
+        return result.displacement
 
     def _start(self, targets, warm_start):
         """Where an iteration begins: (targets, displacement, rotations, energy, loads).
@@ -208,8 +233,9 @@ class ArapSolver:
             history.append(energy)
         return displacement, rotations, history
 
-    def _newton(self, state, step_tolerance, max_iterations):
-        """Newton–CG (arap_newton.py) from `state` to the step tolerance: a ``NewtonResult``."""
+    def _newton(self, state, step_tolerance, max_iterations, hessian):
+        """Newton–CG (arap_newton.py) from `state` to the step tolerance, linearized in
+        `hessian` (a ``ReducedHessian``): a generator of pieces returning a ``NewtonResult``."""
         targets, displacement, rotations, energy, _ = state
         terms = self.terms
 
@@ -221,8 +247,8 @@ class ArapSolver:
             # the energy the line search compares is the eliminated one.
             return self._local_step(targets, displacement, rotations, _EXACT_ROTATIONS)
 
-        return arap_newton.converge(
-            self.hessian,
+        return arap_newton.converging(
+            hessian,
             self.system.factorization.solve,
             gradient_at,
             energy_at,
