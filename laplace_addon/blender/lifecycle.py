@@ -134,6 +134,11 @@ def set_status(obj, message, note=False):
     with handlers_paused():
         settings.status = message
         settings.status_is_note = note
+    redraw_sidebars()
+
+
+def redraw_sidebars():
+    """Tag every 3D View for redraw (a write from a handler or timer sends no notifier)."""
     window_manager = bpy.context.window_manager
     for window in window_manager.windows if window_manager is not None else ():
         for area in window.screen.areas:
@@ -378,8 +383,12 @@ def solve_live(obj, depsgraph=None, force=False, warm_start=None, interactive=Fa
     deltas, local_matrices, due = _live_state(obj, depsgraph)
     shown = session.lookup_any(obj)
     # A drag's interactive shape is converged by the next frame change or render.
+    # So is a refined one (refinement.py): converged, but from the drag, and a rendered
+    # frame must not depend on what was done before it.
     due = due or (
-        not interactive and shown is not None and shown.deformer.stats.result == "interactive"
+        not interactive
+        and shown is not None
+        and shown.deformer.stats.result in ("interactive", "refined")
     )
     if not due and not force:
         set_status(obj, "")  # the object is solvable again and its shape current
@@ -397,14 +406,20 @@ def solve_live(obj, depsgraph=None, force=False, warm_start=None, interactive=Fa
             positions = binding.solve(deltas, warm_start=warm_start, interactive=interactive)
         except ValueError as error:  # an iterative solve that did not converge
             raise DeformError(f"cannot solve '{obj.name}': {error}") from error
+    write_solved(obj, binding, positions)
+    with handlers_paused():
+        for handle, current in zip(settings.handles, local_matrices, strict=True):
+            stored.set_solved(handle, current)
+    set_status(obj, "")
+    return True
+
+
+def write_solved(obj, binding, positions):
+    """Write (n, 3) `positions` solved by `binding`, their distortion and its figures."""
     stored.write_shape(obj, positions)
     with handlers_paused():
         distortion.write(obj, binding.deformer.rest, positions, binding.deformer.triangles)
-        for handle, current in zip(settings.handles, local_matrices, strict=True):
-            stored.set_solved(handle, current)
-        _record_stats(settings, binding)
-    set_status(obj, "")
-    return True
+        _record_stats(obj.laplace_deform, binding)
 
 
 def reset(obj):

@@ -14,7 +14,7 @@ import textwrap
 
 import bpy
 
-from . import distortion, lifecycle
+from . import distortion, lifecycle, refinement
 
 # Pixels per character of the UI font at scale 1, on the wide side of its
 # average, and what a panel row spends on margins and an icon.
@@ -248,6 +248,8 @@ def _draw_state(layout, context, obj):
         )
     if settings.status:
         wrapped_label(box, context, settings.status, "INFO" if settings.status_is_note else "ERROR")
+    if refinement.label(obj):  # a drag's shape being converged, or converged
+        wrapped_label(box, context, refinement.label(obj), "INFO")
 
 
 def _draw_figures(stats, settings):

@@ -15,6 +15,9 @@ Deterministic paths never defer: frame changes (playback, ``blender -b -a``
 renders need the frame's shape before it is drawn) and background mode, which
 is also how the ``bpy`` module runs, where timers never fire.
 
+A drag's interactive shape is refined to the converged one once its handles
+stop (``refinement``); any later solve of the object supersedes that.
+
 Pending objects are kept by name, never by reference: references die on undo
 and file load, where the handlers call ``reset``. The timer is registered as
 persistent and ``reset`` unregisters it itself: the ``bpy`` 4.2 module crashes
@@ -25,7 +28,7 @@ from time import perf_counter
 
 import bpy
 
-from . import lifecycle
+from . import lifecycle, refinement
 from .errors import DeformError
 from .guard import handlers_paused
 
@@ -155,6 +158,11 @@ def _solve_timed(obj, depsgraph, warm_start, fast_shape=False):
             _slow.add(obj.name)
         else:
             _slow.discard(obj.name)
+        # A new shape supersedes any refinement; a drag's is refined once it stops.
+        if fast_shape and interactive():
+            refinement.start(obj)
+        else:
+            refinement.cancel(obj)
     _pending.discard(obj.name)  # solved now, or nothing to solve: the timer need not
 
 
@@ -169,3 +177,4 @@ def reset():
     _pending.clear()
     _last_solve_seconds.clear()
     _slow.clear()
+    refinement.reset()

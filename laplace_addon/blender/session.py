@@ -73,6 +73,10 @@ class Binding:
         positions = self.deformer.deform_affine(
             matrices, warm_start=warm_start, interactive=interactive
         )
+        return self.symmetrized(positions)
+
+    def symmetrized(self, positions):
+        """The deformer's (n, 3) `positions` projected onto the mirror symmetry, if any."""
         if self.mirror is None:
             return positions
         return symmetrized_keeping(

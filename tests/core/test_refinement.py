@@ -111,7 +111,7 @@ def test_only_an_interactive_arap_result_can_be_refined(small_tube):
 
 
 class FakeClock:
-    """A clock that each piece advances by the next of `durations` (seconds)."""
+    """Seconds that only the test advances."""
 
     def __init__(self):
         self.now = 0.0

@@ -1,0 +1,214 @@
+"""A drag's interactive ARAP shape is refined to the converged one once the handles stop.
+
+The ``bpy`` module runs in background mode, where timers never fire and
+nothing is refined; these tests make it take the interactive path
+(``scheduler.interactive``) and call the timer's callback themselves, on a
+fake clock (``refinement.perf_counter``).
+"""
+
+import math
+
+import bpy
+import numpy as np
+import pytest
+from mathutils import Euler
+
+from laplace_addon.blender import lifecycle, mesh_io, refinement, scheduler
+from laplace_addon.core.refinement import Refinement
+
+from .test_blender_panel import draw_panel, labels
+
+
+class FakeClock:
+    """Seconds that advance by `tick` at each reading: every piece costs at least one."""
+
+    def __init__(self, tick=0.0):
+        self.now = 0.0
+        self.tick = tick
+
+    def __call__(self):
+        self.now += self.tick
+        return self.now
+
+
+@pytest.fixture
+def clock(monkeypatch):
+    fake = FakeClock()
+    monkeypatch.setattr(refinement, "perf_counter", fake)
+    return fake
+
+
+@pytest.fixture
+def interactive(monkeypatch):
+    """Blender as with a window, every drag step solved at once in the handler."""
+    monkeypatch.setattr(scheduler, "interactive", lambda: True)
+    monkeypatch.setattr(scheduler, "FRAME_BUDGET_SECONDS", math.inf)
+
+
+def positions(obj):
+    return mesh_io.read_positions(obj.data)
+
+
+def stats(obj):
+    return lifecycle.current_binding(obj).deformer.stats
+
+
+def drag(empty, lift):
+    empty.location.z += lift
+    empty.rotation_euler.y += 0.6
+    bpy.context.view_layer.update()
+
+
+def settle(clock):
+    clock.now += refinement.SETTLE_SECONDS
+
+
+def refine_to_the_end(clock, limit=10_000):
+    """Call the timer as Blender would until it ends; the number of calls."""
+    for calls in range(1, limit):
+        if refinement.refine_pending() is None:
+            return calls
+    raise AssertionError("the refinement did not end")
+
+
+def cold_converged(obj):
+    """The shape a frame change gives now: cold and converged."""
+    bpy.context.scene.frame_set(bpy.context.scene.frame_current)
+    assert stats(obj).result == "converged"
+    return positions(obj)
+
+
+def test_a_stopped_drag_is_refined_to_the_converged_shape(bound_strip, interactive, clock):
+    obj, empty = bound_strip
+    drag(empty, 1.0)
+    assert stats(obj).result == "interactive"
+    shown = positions(obj)
+    assert refinement.refining_names() == {obj.name}
+    assert bpy.app.timers.is_registered(refinement.refine_pending)
+    assert refinement.label(obj) == refinement.REFINING
+    assert refinement.REFINING in labels(draw_panel())
+
+    # The handles have not settled yet: nothing runs, the timer waits the rest.
+    wait = refinement.refine_pending()
+    assert wait == pytest.approx(refinement.SETTLE_SECONDS)
+    np.testing.assert_array_equal(positions(obj), shown)
+
+    settle(clock)
+    refine_to_the_end(clock)
+
+    refined = positions(obj)
+    assert stats(obj).result == "refined" and stats(obj).converged
+    assert refinement.label(obj) == refinement.CONVERGED
+    assert refinement.CONVERGED in labels(draw_panel())
+    assert refinement.REFINING not in labels(draw_panel())
+    assert obj.laplace_deform.last_iterations == stats(obj).iterations
+    tolerance = obj.laplace_deform.tolerance * lifecycle.current_binding(obj).deformer.diagonal
+    # The update the written mesh causes finds nothing moved: nothing is solved or refined.
+    bpy.context.view_layer.update()
+    assert stats(obj).result == "refined" and refinement.refining_names() == set()
+    cold = cold_converged(obj)
+    assert np.abs(refined - cold).max() <= 10 * tolerance
+    assert np.abs(shown - cold).max() > np.abs(refined - cold).max()
+    assert refinement.label(obj) == ""  # the frame's shape is not a refinement's
+
+
+def test_a_move_interrupts_the_refinement_and_its_result_is_never_written(
+    bound_strip, interactive, clock
+):
+    obj, empty = bound_strip
+    drag(empty, 1.0)
+    settle(clock)
+    clock.tick = refinement.SLICE_SECONDS / 4  # a slice runs a few pieces
+    assert refinement.refine_pending() == 0.0  # not converged yet: called again at once
+    interrupted = refinement._running[obj.name].refinement
+    assert interrupted.pieces > 0 and not interrupted.done
+
+    drag(empty, -0.7)  # the handles move again: the interactive path answers
+
+    assert stats(obj).result == "interactive"
+    answered = positions(obj)
+    assert refinement._running[obj.name].refinement is not interrupted
+    assert interrupted.stale
+    assert refinement.refine_pending() > 0  # the new one waits for the handles to settle
+    np.testing.assert_array_equal(positions(obj), answered)
+    settle(clock)
+    clock.tick = 0.0
+    refine_to_the_end(clock)
+    assert interrupted.positions is None  # never finished, never written
+    refined = positions(obj)
+    tolerance = obj.laplace_deform.tolerance * lifecycle.current_binding(obj).deformer.diagonal
+    assert np.abs(refined - cold_converged(obj)).max() <= 10 * tolerance
+
+
+def test_no_slice_exceeds_its_budget_by_more_than_one_piece(
+    bound_strip, interactive, clock, monkeypatch
+):
+    obj, empty = bound_strip
+    drag(empty, 1.0)
+    settle(clock)
+    # Every piece lasts `piece` on the clock; reading it costs nothing.
+    piece = refinement.SLICE_SECONDS / 7
+    step = Refinement.step
+
+    def timed_step(self):
+        clock.now += piece
+        return step(self)
+
+    monkeypatch.setattr(Refinement, "step", timed_step)
+    slices = []
+    while True:
+        begin = clock.now
+        interval = refinement.refine_pending()
+        slices.append(clock.now - begin)
+        if interval is None:
+            break
+    assert len(slices) > 1
+    assert max(slices) <= refinement.SLICE_SECONDS + piece + 1e-12
+    assert all(length >= refinement.SLICE_SECONDS for length in slices[:-1])
+    assert stats(obj).result == "refined"
+
+
+def test_reset_or_a_frame_change_drops_the_refinement(bound_strip, interactive, clock):
+    obj, empty = bound_strip
+    drag(empty, 1.0)
+    bpy.context.scene.frame_set(bpy.context.scene.frame_current)  # solved cold, converged
+    assert refinement.refining_names() == set()
+    converged = positions(obj)
+    drag(empty, 0.3)
+    assert refinement.refining_names() == {obj.name}
+    lifecycle.reset(obj)  # the rest shape, the Empties at their bind poses
+    rest = positions(obj)
+    settle(clock)
+    assert refinement.refine_pending() is None
+    np.testing.assert_array_equal(positions(obj), rest)
+    assert refinement.label(obj) == ""
+    assert np.abs(converged - rest).max() > 0
+
+
+def test_a_frame_rendered_twice_after_refined_drags_gives_the_same_mesh(
+    bound_strip, interactive, clock
+):
+    obj, empty = bound_strip
+    scene = bpy.context.scene
+    empty.rotation_euler = Euler((0.0, np.radians(80.0), 0.0))
+    empty.location.z += 1.0
+    empty.keyframe_insert("rotation_euler", frame=4)
+    empty.keyframe_insert("location", frame=4)
+    shapes = []
+    for lift in (0.5, -1.5):
+        drag(empty, lift)  # a drag away from the keyed pose, then refined
+        settle(clock)
+        refine_to_the_end(clock)
+        assert stats(obj).result == "refined"
+        scene.frame_set(4)
+        assert stats(obj).result == "converged"
+        shapes.append(positions(obj))
+    np.testing.assert_array_equal(shapes[0], shapes[1])
+
+
+def test_background_blender_never_refines(bound_strip):
+    obj, empty = bound_strip
+    drag(empty, 1.0)
+    assert stats(obj).result == "interactive"  # the handler's drag shape
+    assert refinement.refining_names() == set()
+    assert not bpy.app.timers.is_registered(refinement.refine_pending)
