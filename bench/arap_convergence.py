@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 
-from laplace_addon.core import LaplacianDeformer
+from laplace_addon.core import LaplacianDeformer, arap_newton
 
 from .meshes import SHARED_MESHES, scan, tube
 
@@ -80,7 +80,11 @@ class Runner:
     def newton(self, tolerance):
         start = time.perf_counter()
         state = self.solver._start(self.local_targets, False)
-        result = self.solver._newton(state, tolerance, self.deformer.options.max_iterations)
+        result = arap_newton.finished(
+            self.solver._newton(
+                state, tolerance, self.deformer.options.max_iterations, self.solver.hessian
+            )
+        )
         seconds = time.perf_counter() - start
         return self.positions(result.displacement), result, seconds
 

@@ -204,7 +204,7 @@ def steihaug_cg_pieces(
     max_iterations : int ≥ 1
     pairs : optional list, gets each direction d with positive curvature and H d
 
-    A generator: it yields (None) after each product with H and after each
+    A generator: it yields the piece's name after each product with H and after each
     preconditioner solve, so that a caller can spread it over time; its
     return value (``StopIteration.value``) is
 
@@ -218,7 +218,7 @@ def steihaug_cg_pieces(
     step_m = np.zeros_like(gradient)  # M p
     residual = gradient.copy()  # g + H p
     preconditioned = precondition(residual)
-    yield
+    yield "preconditioner"
     direction = -preconditioned
     direction_m = -residual  # M d, since M M⁻¹ r = r
     product = inner(residual, preconditioned)
@@ -226,7 +226,7 @@ def steihaug_cg_pieces(
     iterations = 0
     while iterations < max_iterations:
         curved = apply(direction)
-        yield
+        yield "hessian product"
         iterations += 1
         curvature = inner(direction, curved)
         if curvature > 0 and pairs is not None:
@@ -248,7 +248,7 @@ def steihaug_cg_pieces(
         step_m += alpha * direction_m
         residual += alpha * curved
         preconditioned = precondition(residual)
-        yield
+        yield "preconditioner"
         previous, product = product, inner(residual, preconditioned)
         if product <= target:
             break
@@ -304,8 +304,8 @@ def converging(
 
     A generator, resumable between pieces of bounded cost (at most one of:
     a gradient, a linearization, one CG iteration's Hessian product or
-    preconditioner solve, a trial step's local step): it yields None after
-    each and returns (``StopIteration.value``) the ``NewtonResult``. Nothing
+    preconditioner solve, a trial step's local step): it yields the piece's
+    name after each and returns (``StopIteration.value``) the ``NewtonResult``. Nothing
     it holds is shared with another run, so dropping it midway cancels it.
     """
     history = [energy]
@@ -318,9 +318,9 @@ def converging(
         if gradient is None:
             gradient = gradient_at(displacement, rotations)
             norm = np.sqrt(inner(gradient, gradient))
-            yield
+            yield "gradient"
             hessian.at(positions_of(displacement), rotations)
-            yield
+            yield "linearization"
         if norm == 0.0:
             last_step, converged = 0.0, True
             break
@@ -329,7 +329,7 @@ def converging(
             # The local/global step's length in the Q norm, √(gᵀQ⁻¹g): where the
             # first trust region begins.
             radius = np.sqrt(inner(gradient, preconditioner(gradient)))
-            yield
+            yield "preconditioner"
         forcing = min(0.5, np.sqrt(norm / first_norm))
         pairs = []
         step, predicted, interior, taken, step_norm = yield from steihaug_cg_pieces(
@@ -345,7 +345,7 @@ def converging(
         preconditioner = _negated(update.direction)
         iterations += 1
         candidate_rotations, candidate_energy = energy_at(displacement + step, rotations)
-        yield
+        yield "trial step"
         # E's gradient and Hessian are 2g and 2H: the model predicts 2·predicted.
         ratio = (candidate_energy - energy) / (2.0 * predicted) if predicted < 0 else -1.0
         if ratio < _SHRINK_BELOW:

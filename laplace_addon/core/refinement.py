@@ -31,6 +31,7 @@ class Refinement:
     ----------
     positions : (n, 3) float64, the converged shape, or None until it finished
     pieces : int, pieces run so far; seconds : float, their total wall time
+    last_piece : str, what the last piece did
     """
 
     def __init__(self, pieces, finish, current, overflow):
@@ -41,6 +42,7 @@ class Refinement:
         self.positions = None
         self.pieces = 0
         self.seconds = 0.0
+        self.last_piece = ""  # the name of the piece run last ("hessian product", …)
 
     @property
     def done(self):
@@ -65,7 +67,7 @@ class Refinement:
         start = time.perf_counter()
         try:
             with np.errstate(over="raise", invalid="raise"):
-                next(self._pieces)
+                self.last_piece = next(self._pieces)
         except StopIteration as stop:
             self.seconds += time.perf_counter() - start
             self.positions = self._finish(stop.value, self.seconds)

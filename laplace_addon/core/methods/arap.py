@@ -114,7 +114,7 @@ class ArapSolver:
     def refinement(self, targets):
         """The converged solve continued from the last result, in pieces: a generator.
 
-        It yields None after each piece of bounded cost (``arap_newton.converging``)
+        It yields each piece's name after it, pieces of bounded cost (``arap_newton.converging``)
         and returns the converged displacement (u, 3), which becomes the warm
         start, with ``stats.result`` "refined" (or "capped"). It linearizes with
         a Hessian of its own, so a deform between two pieces leaves it intact;
@@ -122,7 +122,7 @@ class ArapSolver:
         """
         options = self.problem.options
         state = self._start(targets, warm_start=True)
-        yield
+        yield "start"
         hessian = arap_newton.ReducedHessian(
             self.terms, self.system.matrix, self.problem.unknown, len(self.problem.rest)
         )
