@@ -74,7 +74,8 @@ class DeformerStats:
     ``result`` says what the latest ``deform`` returned: "converged" (``arap``'s
     stopping rule held; ``naive`` and ``lse`` always, their system solved; the
     handles at rest, the rest shape), "capped" (``arap``: ``max_iterations``
-    reached first) or "interactive" (``interactive=True``: ``arap``'s fixed budget).
+    reached first), "interactive" (``interactive=True``: ``arap``'s fixed budget) or
+    "refined" (``refinement()`` converged from the interactive shape).
     ``iterations`` are ``arap``'s Newton iterations of a converged solve or its
     L-BFGS iterations of an interactive one; ``converged`` whether the stopping
     rule held; ``last_step`` the last iteration's largest vertex move relative

@@ -4,6 +4,8 @@
     d_u = solver.deform(targets, warm_start=True)  # (h, 3) handle targets → (u, 3)
     d_u = solver.deform(targets, warm_start=True, interactive=False)  # arap: the flag too
     d_u = solver.deform_affine(targets, transforms, warm_start=True)  # naive, lse only
+    pieces = solver.refinement(targets)           # arap: the converged solve from the last
+                                                   # result, a generator (core/refinement.py)
     solver.reset()                                 # forget the warm start
 
 ``problem`` is a ``Problem`` (problem.py); ``targets`` the handles' targets

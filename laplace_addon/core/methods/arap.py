@@ -17,6 +17,10 @@ unknowns two ways:
   Hessian (lbfgs.py: an unaccelerated step is exactly a local/global
   iteration), with Armijo backtracking.
 
+``refinement`` runs the converged solve from the last (interactive) result as
+a generator of pieces, for a caller that has time only in slices (a drag that
+stopped: core/refinement.py).
+
 Both start from the previous result (warm start) or, cold, from the harmonic
 guess (each handle group's best rotation, interpolated over the mesh [Zayer et
 al. 2005]) or the rest shape. A converged result does not depend on the start
