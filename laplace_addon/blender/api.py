@@ -23,7 +23,7 @@ from ..core import LaplacianDeformer
 from ..core.affine import transformed
 from ..core.options import default
 from ..core.symmetry import DEFAULT_TOLERANCE, mirrored_transforms, symmetrized_keeping
-from . import distortion, lifecycle, session, stored
+from . import distortion, lifecycle, refinement, session, stored
 from .checks import as_matrix, check_single_user, check_writable, selection_roles, triangles_of
 from .errors import DeformError
 from .options import deform_options
@@ -84,11 +84,13 @@ def unbind(obj):
     since bind, the rest shape is not restored and the mesh stays as it is; and
     the linked duplicates (objects sharing the mesh) unbound with it.
     """
+    refinement.cancel(obj)
     return lifecycle.unbind(obj) or ""
 
 
 def reset(obj):
     """Write the rest shape, and put each handle's Empty back at its reference pose."""
+    refinement.cancel(obj)
     lifecycle.reset(obj)
 
 
@@ -99,6 +101,7 @@ def apply(obj):
     nothing moves. Returns "" or a note naming the linked duplicates (objects
     sharing the mesh) unbound with it.
     """
+    refinement.cancel(obj)
     return lifecycle.apply(obj) or ""
 
 
@@ -110,6 +113,7 @@ def apply_as_shape_key(obj, name="Laplace Edit"):
     a name already taken. Returns the key's name, and "" or a note naming the
     linked duplicates (objects sharing the mesh) unbound with it.
     """
+    refinement.cancel(obj)
     kept, note = lifecycle.apply_as_shape_key(obj, name)
     return kept, note or ""
 

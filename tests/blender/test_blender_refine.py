@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from mathutils import Euler
 
+import laplace_addon
 from laplace_addon.blender import lifecycle, mesh_io, refinement, scheduler
 from laplace_addon.core.refinement import Refinement
 
@@ -212,3 +213,17 @@ def test_background_blender_never_refines(bound_strip):
     assert stats(obj).result == "interactive"  # the handler's drag shape
     assert refinement.refining_names() == set()
     assert not bpy.app.timers.is_registered(refinement.refine_pending)
+
+
+@pytest.mark.parametrize("operation", ["reset", "apply", "unbind"])
+def test_reset_apply_or_unbind_of_a_refined_shape_clears_its_converged_note(
+    bound_strip, interactive, clock, operation
+):
+    obj, empty = bound_strip
+    drag(empty, 1.0)
+    settle(clock)
+    refine_to_the_end(clock)
+    assert refinement.label(obj) == refinement.CONVERGED
+    getattr(laplace_addon, operation)(obj)
+    assert refinement.label(obj) == ""
+    assert refinement.CONVERGED not in labels(draw_panel())
