@@ -82,7 +82,9 @@ def on_depsgraph_update(scene, depsgraph):
     if paused():
         return
     with handlers_paused():
-        update_live_objects(scene, depsgraph, may_defer=True, interactive=True)  # a drag
+        # A drag in a window takes the interactive shape (refined once it stops);
+        # scripts and `blender -b` keep what they solve, so they converge.
+        update_live_objects(scene, depsgraph, may_defer=True, interactive=scheduler.interactive())
 
 
 @persistent

@@ -383,12 +383,15 @@ def solve_live(obj, depsgraph=None, force=False, warm_start=None, interactive=Fa
     deltas, local_matrices, due = _live_state(obj, depsgraph)
     shown = session.lookup_any(obj)
     # A drag's interactive shape is converged by the next frame change or render.
-    # So is a refined one (refinement.py): converged, but from the drag, and a rendered
-    # frame must not depend on what was done before it.
+    # So is a refined or warm-started one (refinement.py; a script's update): converged,
+    # but from what came before, and a rendered frame must not depend on it.
     due = due or (
         not interactive
         and shown is not None
-        and shown.deformer.stats.result in ("interactive", "refined")
+        and (
+            shown.deformer.stats.result in ("interactive", "refined")
+            or (warm_start is False and shown.shown_warm)
+        )
     )
     if not due and not force:
         set_status(obj, "")  # the object is solvable again and its shape current
@@ -401,11 +404,13 @@ def solve_live(obj, depsgraph=None, force=False, warm_start=None, interactive=Fa
     if all(matrices_close(delta, identity, size) for delta in deltas):
         # Every handle at its bind pose: the rest shape is the exact minimizer.
         positions = binding.deformer.rest
+        binding.shown_warm = False
     else:
         try:
             positions = binding.solve(deltas, warm_start=warm_start, interactive=interactive)
         except ValueError as error:  # an iterative solve that did not converge
             raise DeformError(f"cannot solve '{obj.name}': {error}") from error
+        binding.shown_warm = bool(warm_start) and binding.options.method == "arap"
     write_solved(obj, binding, positions)
     with handlers_paused():
         for handle, current in zip(settings.handles, local_matrices, strict=True):

@@ -31,6 +31,9 @@ class Binding:
     mirror: Mirror | None = None  # the symmetry it mirrors handle motions by, if any
     symmetry: tuple | None = None  # the (axis name, tolerance) the mirror was found with
     mesh_uid: int = 0  # session_uid of the mesh it was built from (``store`` records it)
+    # Whether the shape shown came from a warm start: converged, but from where the
+    # previous solve left off, so a frame change solves it again cold.
+    shown_warm: bool = False
 
     @classmethod
     def build(

@@ -1,13 +1,14 @@
 """Bind, then move, rotate and scale an Empty: the live handler deforms the mesh."""
 
 import collections
+import math
 
 import bpy
 import numpy as np
 import pytest
 from mathutils import Euler, Matrix
 
-from laplace_addon.blender import lifecycle, mesh_io
+from laplace_addon.blender import lifecycle, mesh_io, scheduler
 
 from .conftest import activate, bound_names, make_strip, set_up_handles
 
@@ -446,7 +447,9 @@ def test_linear_methods_follow_the_empty_through_precomputed_responses(addon, me
     assert np.abs(mesh_io.read_positions(obj.data) - expected).max() <= 1e-5
 
 
-def test_a_drag_shows_the_interactive_shape_and_a_frame_the_converged_one(bound_strip):
+def test_a_drag_shows_the_interactive_shape_and_a_frame_the_converged_one(bound_strip, monkeypatch):
+    monkeypatch.setattr(scheduler, "interactive", lambda: True)  # a drag in a window
+    monkeypatch.setattr(scheduler, "FRAME_BUDGET_SECONDS", math.inf)  # solved in the handler
     obj, empty = bound_strip
     scene = bpy.context.scene
     stats = lifecycle.current_binding(obj).deformer.stats
@@ -464,3 +467,26 @@ def test_a_drag_shows_the_interactive_shape_and_a_frame_the_converged_one(bound_
         shapes.append(mesh_io.read_positions(obj.data))
     # The frame's shape does not depend on the drags before it.
     np.testing.assert_array_equal(shapes[0], shapes[1])
+
+
+def test_scripts_and_background_blender_keep_converged_shapes(bound_strip):
+    """Without a window nothing refines later, so an update solves to convergence."""
+    obj, empty = bound_strip
+    stats = lifecycle.current_binding(obj).deformer.stats
+    empty.rotation_euler = Euler((0.0, np.radians(60.0), 0.0))
+    empty.location.z += 0.8
+    bpy.context.view_layer.update()
+    assert stats.result == "converged" and stats.converged
+    shown = mesh_io.read_positions(obj.data)
+    bpy.context.scene.frame_set(bpy.context.scene.frame_current)  # cold, converged
+    tolerance = obj.laplace_deform.tolerance * lifecycle.current_binding(obj).deformer.diagonal
+    framed = mesh_io.read_positions(obj.data)
+    assert np.abs(framed - shown).max() <= 10 * tolerance
+    # Another history of script updates to the same pose: the frame's mesh is the same.
+    empty.location.z += 0.7
+    bpy.context.view_layer.update()
+    empty.location.z -= 0.7
+    bpy.context.view_layer.update()
+    bpy.context.scene.frame_set(bpy.context.scene.frame_current)
+    # Solved cold again: only the Empty's float32 pose may differ by a rounding.
+    np.testing.assert_allclose(mesh_io.read_positions(obj.data), framed, rtol=0, atol=1e-6)

@@ -210,7 +210,7 @@ def test_a_frame_rendered_twice_after_refined_drags_gives_the_same_mesh(
 def test_background_blender_never_refines(bound_strip):
     obj, empty = bound_strip
     drag(empty, 1.0)
-    assert stats(obj).result == "interactive"  # the handler's drag shape
+    assert stats(obj).result == "converged"  # nothing would refine it later
     assert refinement.refining_names() == set()
     assert not bpy.app.timers.is_registered(refinement.refine_pending)
 
