@@ -44,6 +44,11 @@ def uses_shape_key(obj):
     return obj.data.shape_keys is not None or setting(obj, "output", "MESH") == "SHAPE_KEY"
 
 
+def makes_basis(obj):
+    """Whether the next ``write`` makes a Basis: a shape-key output on a mesh without keys."""
+    return obj.data.shape_keys is None and uses_shape_key(obj)
+
+
 def laplace_key(obj):
     """`obj`'s Laplace shape key, or None."""
     keys = obj.data.shape_keys
@@ -127,7 +132,7 @@ def write(obj, positions, rest=None):
     mesh = obj.data
     if not uses_shape_key(obj):
         return mesh_io.write_positions(mesh, positions)
-    if mesh.shape_keys is None:
+    if makes_basis(obj):
         if rest is not None:
             mesh_io.write_positions(mesh, rest)
         obj.shape_key_add(name="Basis", from_mix=False)

@@ -147,8 +147,11 @@ def write_shape(obj, positions):
     """
     check_finite(obj, positions)
     with handlers_paused():
-        # A Basis made now is made from the rest shape, not from a shape shown.
-        rest = mesh_io.read_point_vectors(obj.data, REST_ATTRIBUTE)
+        # A Basis made now is made from the rest shape, not from a shape shown; only
+        # the first write into a shape key makes one, so only it reads the rest.
+        rest = None
+        if shape_keys.makes_basis(obj):
+            rest = mesh_io.read_point_vectors(obj.data, REST_ATTRIBUTE)
         written = shape_keys.write(obj, positions, rest)
         obj.data[WRITTEN_SHAPE_KEY] = mesh_io.positions_signature(written)
 
