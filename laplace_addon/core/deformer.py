@@ -455,10 +455,8 @@ class LaplacianDeformer:
                 with np.errstate(over="raise", invalid="raise"):
                     if transforms is not None and hasattr(solver, "deform_affine"):
                         displacement = solver.deform_affine(local_targets, transforms, warm_start)
-                    elif self.options.method == "arap":
-                        displacement = solver.deform(local_targets, warm_start, interactive)
                     else:
-                        displacement = solver.deform(local_targets, warm_start)
+                        displacement = solver.deform(local_targets, warm_start, interactive)
                     positions[self.unknown] = self.rest[self.unknown] + self._unit * displacement
             except FloatingPointError as error:
                 solver.reset()

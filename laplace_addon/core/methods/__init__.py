@@ -1,8 +1,8 @@
 """One solver per method, behind one interface.
 
     solver = SOLVERS[method](problem, stats)       # bind: builds and factors its systems
-    d_u = solver.deform(targets, warm_start=True)  # (h, 3) handle targets → (u, 3)
-    d_u = solver.deform(targets, warm_start=True, interactive=False)  # arap: the flag too
+    d_u = solver.deform(targets, warm_start=True, interactive=False)  # (h, 3) → (u, 3);
+                                                   # only arap has a faster interactive shape
     d_u = solver.deform_affine(targets, transforms, warm_start=True)  # naive, lse only
     pieces = solver.refinement(targets)           # arap: the converged solve from the last
                                                    # result, a generator (core/refinement.py)

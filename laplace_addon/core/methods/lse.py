@@ -213,7 +213,8 @@ class LseSolver:
             self.system.responses = None
         stats.affine_responses += 12 * count
 
-    def deform(self, targets, warm_start=True):
+    def deform(self, targets, warm_start=True, interactive=False):
+        # Solved exactly either way: an interactive shape would be this one.
         return self._deform(targets, None, warm_start)
 
     def deform_affine(self, targets, transforms, warm_start=True):

@@ -63,7 +63,8 @@ class NaiveSolver:
             self.system.precompute_responses(affine.motion_basis(handles, groups, count, 1))
             stats.affine_responses += 4 * count
 
-    def deform(self, targets, warm_start=True):
+    def deform(self, targets, warm_start=True, interactive=False):
+        # Solved exactly either way: an interactive shape would be this one.
         return self.system.solve(targets - self.problem.rest[self.problem.handles])
 
     def deform_affine(self, targets, transforms, warm_start=True):
