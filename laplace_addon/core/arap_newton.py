@@ -175,13 +175,6 @@ def _times_cross(r, w0, w1, w2):
     return out
 
 
-def steihaug_cg(apply, precondition, gradient, radius, tolerance, max_iterations, pairs=None):
-    """``steihaug_cg_pieces`` run to its end: what it returns."""
-    return finished(
-        steihaug_cg_pieces(apply, precondition, gradient, radius, tolerance, max_iterations, pairs)
-    )
-
-
 def steihaug_cg_pieces(
     apply, precondition, gradient, radius, tolerance, max_iterations, pairs=None
 ):

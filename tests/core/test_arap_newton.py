@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from laplace_addon.core import LaplacianDeformer
-from laplace_addon.core.arap_newton import steihaug_cg
+from laplace_addon.core.arap_newton import finished, steihaug_cg_pieces
 from tests.meshes import tube, twisted_targets
 
 
@@ -55,22 +55,22 @@ def test_steihaug_cg_solves_inside_the_region_and_stops_on_its_boundary():
         return (curvature @ vector.ravel()).reshape(4, 3)
 
     solution = -np.linalg.solve(curvature, gradient.ravel()).reshape(4, 3)
-    step, predicted, interior, _, length = steihaug_cg(
-        apply, lambda vector: vector, gradient, 1e6, 1e-12, 50
+    step, predicted, interior, _, length = finished(
+        steihaug_cg_pieces(apply, lambda vector: vector, gradient, 1e6, 1e-12, 50)
     )
     assert interior and np.allclose(step, solution, atol=1e-9)
     assert np.isclose(predicted, np.vdot(gradient, step) + 0.5 * np.vdot(step, apply(step)))
     assert np.isclose(length, np.linalg.norm(step))
     radius = 0.5 * np.linalg.norm(solution)
-    step, predicted, interior, _, length = steihaug_cg(
-        apply, lambda vector: vector, gradient, radius, 1e-12, 50
+    step, predicted, interior, _, length = finished(
+        steihaug_cg_pieces(apply, lambda vector: vector, gradient, radius, 1e-12, 50)
     )
     assert not interior and np.isclose(np.linalg.norm(step), radius) and predicted < 0
     # Negative curvature: the step runs to the boundary along a descent direction.
     indefinite = curvature - 5.0 * np.eye(12)
-    step, predicted, interior, _, _ = steihaug_cg(
+    step, predicted, interior, _, _ = finished(steihaug_cg_pieces(
         lambda vector: (indefinite @ vector.ravel()).reshape(4, 3),
         lambda vector: vector, gradient, 1.0, 1e-12, 50,
-    )  # fmt: skip
+    ))  # fmt: skip
     assert not interior and np.isclose(np.linalg.norm(step), 1.0)
     assert np.vdot(gradient, step) < 0 and predicted < 0
