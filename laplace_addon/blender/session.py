@@ -34,6 +34,9 @@ class Binding:
     # Whether the shape shown came from a warm start: converged, but from where the
     # previous solve left off, so a frame change solves it again cold.
     shown_warm: bool = False
+    # (n,) bool, the vertices a symmetrizing projection leaves alone (``kept_vertices``):
+    # fixed by the constraints, so found once at bind, not at every update.
+    kept: np.ndarray | None = None
 
     @classmethod
     def build(
@@ -58,7 +61,10 @@ class Binding:
             affine_groups=constraints.handle_ids,
             **options.as_dict(),
         )
-        return cls(deformer, constraints, topology, handle_count, options, mirror, symmetry)
+        kept = None if mirror is None else kept_vertices(constraints, len(deformer.rest))
+        return cls(
+            deformer, constraints, topology, handle_count, options, mirror, symmetry, kept=kept
+        )
 
     def fits(self, options):
         """Whether `options` build the same deformer as this binding's (``relevant``)."""
@@ -82,9 +88,7 @@ class Binding:
         """The deformer's (n, 3) `positions` projected onto the mirror symmetry, if any."""
         if self.mirror is None:
             return positions
-        return symmetrized_keeping(
-            self.mirror, positions, kept_vertices(self.constraints, len(positions))
-        )
+        return symmetrized_keeping(self.mirror, positions, self.kept)
 
 
 def kept_vertices(constraints, count):
