@@ -22,8 +22,8 @@
 - ``arap_first_iteration``: the same cold (``warm_start=False``), one
   iteration: the first guess (whatever the engine uses) plus one iteration,
   what a cold one-iteration solve costs beside libigl's from the rest shape.
-- ``distortion_stretch`` / ``distortion_arap``: ``core.distortion.vertex_distortion``
-  of the naive update's shape, what each live solve adds when the
+- ``distortion_stretch`` / ``distortion_arap``: ``core.distortion.Distortion.of``
+  the naive update's shape (the measure built once, as at bind), what each live solve adds when the
   ``distortion`` setting is on (to set beside ``update_naive``; nothing when off).
 - ``floor_naive``: the raw backend solve of three right-hand sides of the naive
   system L̄ᵀL̄ on the free vertices, factored by ``core.factorize`` — the floor
@@ -40,7 +40,7 @@ import numpy as np
 
 from laplace_addon.core import LaplacianDeformer, cotangent_laplacian, factorize, row_normalized
 from laplace_addon.core.distortion import KINDS as DISTORTION_KINDS
-from laplace_addon.core.distortion import vertex_distortion
+from laplace_addon.core.distortion import Distortion
 from laplace_addon.core.methods import arap as arap_method
 
 
@@ -98,6 +98,7 @@ class Project:
         self.floors = {}
         self.arap_one = None
         self.deformed = None
+        self.distortions = {}
         self.result = None
         self.registered = None
 
@@ -143,8 +144,11 @@ class Project:
             self.drags.add(method)
         elif kind in ("deform", "targets") and method not in self.deformers:
             self.deformers[method] = self.deformer(method)
-        elif kind == "distortion" and self.deformed is None:
-            self.deformed = self.deformer("naive").deform_affine(self.case.motion[None])
+        elif kind == "distortion" and method not in self.distortions:
+            if self.deformed is None:
+                self.deformed = self.deformer("naive").deform_affine(self.case.motion[None])
+            # Built once, as a binding builds it: a live solve pays only the measure.
+            self.distortions[method] = Distortion(self.case.vertices, self.case.triangles, method)
         elif kind == "arap" and self.arap_one is None:
             self.arap_one = self.deformer("arap")
         elif kind == "floor" and method not in self.floors:
@@ -181,7 +185,7 @@ class Project:
                     self.targets, warm_start=phase == "arap_iteration", interactive=True
                 )
         elif kind == "distortion":
-            vertex_distortion(self.case.vertices, self.deformed, self.case.triangles, method)
+            self.distortions[method].of(self.deformed)
         else:
             self.floors[method].solve(self.floor_rhs)
 

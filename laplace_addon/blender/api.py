@@ -21,6 +21,7 @@ import numpy as np
 
 from ..core import LaplacianDeformer
 from ..core.affine import transformed
+from ..core.distortion import Distortion
 from ..core.options import default
 from ..core.symmetry import DEFAULT_TOLERANCE, mirrored_transforms, symmetrized_keeping
 from . import distortion, lifecycle, refinement, session, stored
@@ -234,7 +235,7 @@ def deform_object(
     if not stored.has_rest(obj):
         stored.store_rest(obj, rest)
     stored.write_shape(obj, positions)
-    distortion.write(obj, rest, positions, triangles)
+    distortion.write(obj, positions, lambda kind: Distortion(rest, triangles, kind))
     stats = deformer.stats
     return {
         "object": obj.name,

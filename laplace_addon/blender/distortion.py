@@ -20,7 +20,6 @@ pressing it again puts both back as they were.
 import bpy
 import numpy as np
 
-from ..core.distortion import vertex_distortion
 from . import mesh_io
 from .shape_keys import setting
 
@@ -46,24 +45,41 @@ def colors(values):
     return rgba
 
 
-def write(obj, rest, positions, triangles):
-    """Write `obj`'s distortion attributes for (n, 3) `positions` against `rest`, if asked.
+def write(obj, positions, measure):
+    """Write `obj`'s distortion attributes for its (n, 3) solved `positions`, if asked.
 
-    Returns the (n,) values, or None when the setting is off (the attributes are
-    then removed if a previous write left them).
+    `measure(kind)` gives the ``core.distortion.Distortion`` of that kind against
+    the rest shape (a binding keeps one, built once). Returns the (n,) values, or
+    None when the setting is off (the attributes are then removed if a previous
+    write left them).
     """
     kind = setting(obj, "distortion", "none")
-    mesh = obj.data
     if kind == "none":
-        for name in (VALUE_ATTRIBUTE, COLOR_ATTRIBUTE):
-            mesh_io.remove_attribute(mesh, name)
+        _remove(obj.data)
         return None
-    values = vertex_distortion(rest, positions, triangles, kind)
+    values = measure(kind).of(positions)
+    _write_values(obj.data, values)
+    return values
+
+
+def write_rest(obj):
+    """Write `obj`'s distortion attributes for its rest shape: zero, nothing to measure."""
+    if setting(obj, "distortion", "none") == "none":
+        _remove(obj.data)
+    else:
+        _write_values(obj.data, np.zeros(len(obj.data.vertices)))
+
+
+def _remove(mesh):
+    for name in (VALUE_ATTRIBUTE, COLOR_ATTRIBUTE):
+        mesh_io.remove_attribute(mesh, name)
+
+
+def _write_values(mesh, values):
     value_attribute = _attribute(mesh, VALUE_ATTRIBUTE, "FLOAT")
     value_attribute.data.foreach_set("value", values.astype(np.float32))
     color_attribute = _attribute(mesh, COLOR_ATTRIBUTE, "FLOAT_COLOR")
     color_attribute.data.foreach_set("color", colors(values).ravel())
-    return values
 
 
 def _attribute(mesh, name, data_type):

@@ -251,7 +251,7 @@ def bind(obj, progress=None):
             stored.set_reference(handle, pose)
             stored.record_bound(handle)
         stored.write_shape(obj, rest)
-        distortion.write(obj, rest, rest, triangles)
+        distortion.write_rest(obj)
         session.store(obj, binding)
         settings.is_bound = True
         bound.add(obj)
@@ -423,7 +423,7 @@ def write_solved(obj, binding, positions):
     """Write (n, 3) `positions` solved by `binding`, their distortion and its figures."""
     stored.write_shape(obj, positions)
     with handlers_paused():
-        distortion.write(obj, binding.deformer.rest, positions, binding.deformer.triangles)
+        distortion.write(obj, positions, binding.distortion)
         _record_stats(obj.laplace_deform, binding)
 
 
@@ -443,8 +443,7 @@ def reset(obj):
     world = np.array(obj.matrix_world)
     with handlers_paused():
         stored.write_shape(obj, rest)
-        if settings.distortion != "none":
-            distortion.write(obj, rest, rest, mesh_io.loop_triangles(obj.data))
+        distortion.write_rest(obj)
         for handle in settings.handles:
             if handle.empty is not None and stored.is_recorded(handle.bind_matrix):
                 bind_world = world @ stored.pose(handle.bind_matrix)
@@ -498,8 +497,7 @@ def unbind(obj):
     with handlers_paused():
         if rest is not None:
             stored.write_shape(obj, rest)
-            if obj.laplace_deform.distortion != "none":
-                distortion.write(obj, rest, rest, mesh_io.loop_triangles(obj.data))
+            distortion.write_rest(obj)
             shape_keys.remove(obj)  # a shape-key output: the Basis is the rest shape
         stopped = _forget(obj)
     return " ".join(note for note in (warning, _stopped_note(stopped)) if note) or None

@@ -14,6 +14,7 @@ import dataclasses
 import numpy as np
 
 from ..core import LaplacianDeformer
+from ..core.distortion import Distortion
 from ..core.options import DeformOptions
 from ..core.symmetry import Mirror, mirrored_transforms, symmetrized_keeping
 from .roles import Constraints, constraints_from_roles, mirrored_constraints
@@ -37,6 +38,8 @@ class Binding:
     # (n,) bool, the vertices a symmetrizing projection leaves alone (``kept_vertices``):
     # fixed by the constraints, so found once at bind, not at every update.
     kept: np.ndarray | None = None
+    # The distortion measures asked for, by kind, built on first use (``distortion``).
+    distortions: dict = dataclasses.field(default_factory=dict)
 
     @classmethod
     def build(
@@ -83,6 +86,13 @@ class Binding:
             matrices, warm_start=warm_start, interactive=interactive
         )
         return self.symmetrized(positions)
+
+    def distortion(self, kind):
+        """The ``core.distortion.Distortion`` of `kind` against this binding's rest shape."""
+        if kind not in self.distortions:
+            deformer = self.deformer
+            self.distortions[kind] = Distortion(deformer.rest, deformer.triangles, kind)
+        return self.distortions[kind]
 
     def symmetrized(self, positions):
         """The deformer's (n, 3) `positions` projected onto the mirror symmetry, if any."""

@@ -26,7 +26,7 @@ import numpy as np
 
 from .laplacian import cotangent_edge_weights, unique_edges
 from .rotations import exact_closest_rotations
-from .scatter import scatter_sum
+from .scatter import scatter_matrix
 
 KINDS = ("stretch", "arap")
 
@@ -44,21 +44,78 @@ def vertex_distortion(rest, deformed, triangles, kind="stretch"):
     -------
     (n,) float64 ≥ 0; 0 at vertices in no triangle
     """
-    if kind not in KINDS:
-        raise ValueError(f"unknown distortion {kind!r}: expected one of {', '.join(KINDS)}")
-    rest = np.asarray(rest, dtype=np.float64)
-    deformed = np.asarray(deformed, dtype=np.float64)
-    if rest.shape != deformed.shape or rest.ndim != 2 or rest.shape[1] != 3:
-        raise ValueError(
-            f"rest and deformed must both be (n, 3), got {rest.shape}, {deformed.shape}"
+    return Distortion(rest, triangles, kind).of(deformed)
+
+
+class Distortion:
+    """One measure of distortion against a rest mesh, with what depends on the rest built once.
+
+    ``Distortion(rest, triangles, kind).of(deformed)`` is ``vertex_distortion``;
+    a deformer measuring every solve keeps one and pays the edges, their rest
+    vectors and weights and the scatter pattern at bind, not per solve.
+
+    rest : (n, 3) float64, triangles : (m, 3) int, kind : "stretch" | "arap"
+    """
+
+    def __init__(self, rest, triangles, kind="stretch"):
+        if kind not in KINDS:
+            raise ValueError(f"unknown distortion {kind!r}: expected one of {', '.join(KINDS)}")
+        self.rest = np.asarray(rest, dtype=np.float64)
+        self.kind = kind
+        count = len(self.rest)
+        triangles = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+        if len(triangles) == 0:
+            self.edges = np.empty((0, 2), dtype=np.int64)
+        elif kind == "stretch":
+            self.edges = unique_edges(triangles)
+        else:
+            self.edges, weights, _ = cotangent_edge_weights(self.rest, triangles)
+            # Each edge serves the cells of both its ends: e_ij from i, e_ji = −e_ij from j.
+            self._weights = np.tile(np.maximum(weights, 0.0), 2)
+        # Edge k's two ends, each edge counted once per end (rows k and k + edges).
+        self._ends = np.concatenate([self.edges[:, 0], self.edges[:, 1]])
+        self._scatter = scatter_matrix(self._ends, count)
+        rest_edge = self.rest[self.edges[:, 0]] - self.rest[self.edges[:, 1]]
+        if kind == "stretch":
+            self._rest_length = np.linalg.norm(rest_edge, axis=1)
+            degree = np.bincount(self._ends, minlength=count)
+            self._per_edge = np.divide(1.0, degree, out=np.zeros(count), where=degree > 0)
+        else:
+            self._rest_edge = np.concatenate([rest_edge, -rest_edge])
+            size = self._scatter @ (self._weights * (self._rest_edge**2).sum(axis=1))
+            self._per_size = np.divide(1.0, size, out=np.zeros(count), where=size > 0)
+
+    def of(self, deformed):
+        """(n,) float64 ≥ 0: the distortion of (n, 3) `deformed`; 0 at vertices in no triangle."""
+        deformed = np.asarray(deformed, dtype=np.float64)
+        if deformed.shape != self.rest.shape or deformed.ndim != 2 or deformed.shape[1] != 3:
+            raise ValueError(
+                f"rest and deformed must both be (n, 3), got {self.rest.shape}, {deformed.shape}"
+            )
+        if len(self.edges) == 0:
+            return np.zeros(len(self.rest))
+        edge = deformed[self.edges[:, 0]] - deformed[self.edges[:, 1]]
+        if self.kind == "stretch":
+            return self._stretch(edge)
+        return self._arap(np.concatenate([edge, -edge]))
+
+    def _stretch(self, edge):
+        change = np.zeros_like(self._rest_length)
+        measured = self._rest_length > 0
+        change[measured] = np.abs(
+            np.linalg.norm(edge[measured], axis=1) / self._rest_length[measured] - 1.0
         )
-    count = len(rest)
-    triangles = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
-    if len(triangles) == 0:
-        return np.zeros(count)
-    if kind == "stretch":
-        return _stretch(rest, deformed, unique_edges(triangles), count)
-    return _arap(rest, deformed, triangles, count)
+        return (self._scatter @ np.concatenate([change, change])) * self._per_edge
+
+    def _arap(self, edge):
+        weighted = self._weights[:, None, None] * edge[:, :, None] * self._rest_edge[:, None, :]
+        covariance = (self._scatter @ weighted.reshape(-1, 9)).reshape(-1, 3, 3)
+        # The exact (SVD) polar factor: robust for flat and degenerate cells, and
+        # this runs once per solve, not once per iteration.
+        rotations = exact_closest_rotations(covariance)
+        turned = np.einsum("eab,eb->ea", rotations[self._ends], self._rest_edge)
+        residual = self._scatter @ (self._weights * ((edge - turned) ** 2).sum(axis=1))
+        return residual * self._per_size
 
 
 def summary(values):
@@ -67,37 +124,3 @@ def summary(values):
     if values.size == 0:
         return {"mean": 0.0, "max": 0.0}
     return {"mean": float(values.mean()), "max": float(values.max())}
-
-
-def _stretch(rest, deformed, edges, count):
-    rest_length = np.linalg.norm(rest[edges[:, 0]] - rest[edges[:, 1]], axis=1)
-    length = np.linalg.norm(deformed[edges[:, 0]] - deformed[edges[:, 1]], axis=1)
-    change = np.zeros_like(rest_length)
-    measured = rest_length > 0
-    change[measured] = np.abs(length[measured] / rest_length[measured] - 1.0)
-    ends = edges.T.ravel()
-    total = scatter_sum(ends, np.concatenate([change, change]), count)
-    degree = np.bincount(ends, minlength=count)
-    return np.divide(total, degree, out=np.zeros(count), where=degree > 0)
-
-
-def _arap(rest, deformed, triangles, count):
-    edges, weights, _ = cotangent_edge_weights(rest, triangles)
-    weights = np.maximum(weights, 0.0)
-    # Each edge serves the cells of both its ends: e_ij from i, e_ji = −e_ij from j.
-    start = np.concatenate([edges[:, 0], edges[:, 1]])
-    rest_edge = rest[edges[:, 0]] - rest[edges[:, 1]]
-    edge = deformed[edges[:, 0]] - deformed[edges[:, 1]]
-    rest_edge = np.concatenate([rest_edge, -rest_edge])
-    edge = np.concatenate([edge, -edge])
-    weights = np.concatenate([weights, weights])
-    covariance = scatter_sum(
-        start, weights[:, None, None] * edge[:, :, None] * rest_edge[:, None, :], count
-    )
-    # The exact (SVD) polar factor: robust for flat and degenerate cells, and
-    # this runs once per solve, not once per iteration.
-    rotations = exact_closest_rotations(covariance)
-    turned = np.einsum("eab,eb->ea", rotations[start], rest_edge)
-    residual = scatter_sum(start, weights * ((edge - turned) ** 2).sum(axis=1), count)
-    size = scatter_sum(start, weights * (rest_edge**2).sum(axis=1), count)
-    return np.divide(residual, size, out=np.zeros(count), where=size > 0)

@@ -6,6 +6,7 @@ import pytest
 from mathutils import Matrix
 
 from laplace_addon.blender import api, distortion, mesh_io
+from laplace_addon.core import distortion as core_distortion
 from laplace_addon.core.distortion import vertex_distortion
 
 from .conftest import activate, make_strip
@@ -61,12 +62,29 @@ def test_off_computes_nothing_and_removes_what_an_earlier_solve_wrote(bound_stri
     def refuse(*_args, **_kwargs):
         raise AssertionError("distortion computed while off")
 
-    monkeypatch.setattr(distortion, "vertex_distortion", refuse)
+    monkeypatch.setattr(core_distortion.Distortion, "__init__", refuse)
+    monkeypatch.setattr(core_distortion.Distortion, "of", refuse)
     obj.laplace_deform.distortion = "none"
     lift(obj, empty)
     assert obj.laplace_deform.status == ""
     assert distortion.VALUE_ATTRIBUTE not in obj.data.attributes
     assert distortion.COLOR_ATTRIBUTE not in obj.data.attributes
+
+
+def test_the_measure_is_built_once_per_binding_not_per_solve(bound_strip, monkeypatch):
+    obj, empty = bound_strip
+    obj.laplace_deform.distortion = "arap"
+    built = []
+    original = core_distortion.Distortion.__init__
+
+    def counted(self, *arguments, **keywords):
+        built.append(arguments[-1] if arguments else keywords.get("kind"))
+        original(self, *arguments, **keywords)
+
+    monkeypatch.setattr(core_distortion.Distortion, "__init__", counted)
+    for _ in range(3):
+        lift(obj, empty)
+    assert built == ["arap"]
 
 
 def test_show_distortion_colours_the_viewport_and_toggles_back(bound_strip):
