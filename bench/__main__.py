@@ -2,6 +2,7 @@
 
 python -m bench                  # tubes of 10k, 50k, 100k vertices and igea (minutes)
 python -m bench --quick          # 2k and 5k tubes, fewer repeats, no scan (seconds)
+python -m bench --large          # and a 1M-vertex tube: arap bind, naive and arap drag updates
 python -m bench --sizes 20000 --repeats 7 --out out/bench-20k.json
 python -m bench --sizes 50000 --no-scan --phases 'project*.bind_naive' blender.bind \
     --compare-backend cholmod --no-convergence  # one phase, auto against cholmod
@@ -12,13 +13,15 @@ import json
 import pathlib
 
 from .report import render
-from .run import FULL_SIZES, QUICK_SIZES, Options, run
+from .run import FULL_SIZES, LARGE_SIZE, QUICK_SIZES, Options, run
 
 
 def options_from(arguments=None):
     parser = argparse.ArgumentParser(prog="python -m bench", description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="small tubes, few repeats, no scan")
     parser.add_argument("--sizes", type=int, nargs="+", help="tube vertex counts")
+    parser.add_argument("--large", action="store_true",
+                        help=f"also a {LARGE_SIZE:,}-vertex tube")  # fmt: skip
     parser.add_argument("--repeats", type=int, help="samples per phase (median taken)")
     parser.add_argument("--bind-repeats", type=int, help="samples of binds/precomputations")
     parser.add_argument("--fast-repeats", type=int,
@@ -53,6 +56,7 @@ def options_from(arguments=None):
         quick=quick,
         phases=tuple(args.phases) if args.phases else None,
         compare_backend=args.compare_backend,
+        large=args.large,
     )
     for name in ("repeats", "bind_repeats", "fast_repeats"):
         if getattr(options, name) < 1:

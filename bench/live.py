@@ -29,7 +29,7 @@ import sys
 import bpy
 import numpy as np
 
-from laplace_addon.blender import mesh_io, scheduler, session
+from laplace_addon.blender import mesh_io, refinement, scheduler, session
 
 from . import scene
 
@@ -51,6 +51,25 @@ def coalescing_forced():
         yield
     finally:
         scheduler.interactive, scheduler.FRAME_BUDGET_SECONDS = saved
+
+
+@contextlib.contextmanager
+def dragged_in_a_window():
+    """The add-on as a drag in interactive Blender runs it: the interactive shape, in the handler.
+
+    The ``bpy`` module runs in background mode, where every live solve is
+    converged (nothing would refine it later); a window's drag takes
+    ``arap``'s interactive shape, and is measured here without coalescing (every
+    update solves, as one under a frame would).
+    """
+    saved = scheduler.interactive, scheduler.FRAME_BUDGET_SECONDS
+    scheduler.interactive = lambda: True
+    scheduler.FRAME_BUDGET_SECONDS = math.inf
+    try:
+        yield
+    finally:
+        scheduler.interactive, scheduler.FRAME_BUDGET_SECONDS = saved
+        refinement.reset()
 
 
 @contextlib.contextmanager
@@ -116,10 +135,11 @@ class LiveUpdate:
         bpy.context.view_layer.update()
 
     def move(self):
-        """The timed update; see the module docstring."""
-        self.empty.matrix_world = self.motion
-        bpy.context.view_layer.update()
-        bpy.context.view_layer.update()
+        """The timed update; see the module docstring. ``arap``'s is a window's drag update."""
+        with dragged_in_a_window() if self.method == "arap" else contextlib.nullcontext():
+            self.empty.matrix_world = self.motion
+            bpy.context.view_layer.update()
+            bpy.context.view_layer.update()
 
     def drag(self, coalesced):
         """A timed drag, synchronous or coalesced; see the module docstring."""
@@ -131,10 +151,12 @@ class LiveUpdate:
                 scheduler.solve_pending()
         bpy.context.view_layer.update()
 
+    def _binding(self):
+        return session.lookup(self.obj, mesh_io.topology_signature(self.obj.data))
+
     def solve_count(self):
         """How many times the engine has solved for this object's binding."""
-        binding = session.lookup(self.obj, mesh_io.topology_signature(self.obj.data))
-        return binding.deformer.stats.deform_calls
+        return self._binding().deformer.stats.deform_calls
 
     def check_drag(self, expected, coalesced):
         """A drag's solve count, and that it ends with `expected` in the mesh."""
@@ -148,10 +170,18 @@ class LiveUpdate:
         }
 
     def check(self, expected):
-        """That an update puts `expected` (the engine's (n, 3) solution) in the mesh."""
+        """That an update puts `expected` (the engine's (n, 3) solution) in the mesh.
+
+        For ``arap``, whose drag update is interactive, `expected` is the converged
+        shape, and the comparison is its distance from it (``from_converged``).
+        """
         self.reset()
         self.move()
-        return {"mode": self.mode, **self._compare(expected)}
+        compared = self._compare(expected)
+        if self.method == "arap":
+            compared["from_converged"] = compared.pop("mesh_vs_engine")
+            compared["result"] = self._binding().deformer.stats.result
+        return {"mode": self.mode, **compared}
 
     def _compare(self, expected):
         positions = scene.evaluated_positions(self.obj)

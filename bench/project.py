@@ -3,9 +3,10 @@
 - ``bind_naive`` / ``bind_lse`` / ``bind_arap``: ``LaplacianDeformer(...)`` for the
   case's fixed vertices and handle, as the extension's Bind builds it (Laplacian,
   systems, factorizations, and the responses to the handle's affine map).
-- ``update_naive`` / ``update_lse``: one handle update end to end through Blender
-  (``live.py``): the Empty moved → the extension's handler → solve → positions
-  in the mesh, evaluated.
+- ``update_naive`` / ``update_lse`` / ``update_arap``: one handle update end to end
+  through Blender (``live.py``): the Empty moved → the extension's handler →
+  solve → positions in the mesh, evaluated; ``arap``'s as a drag in a window
+  solves it (the interactive shape, warm-started from the rest pose's).
 - ``drag_synchronous`` / ``drag_coalesced``: ``live.DRAG_MOVES`` rapid Empty
   moves of a ``naive`` object, an update after each (``live.py``): solved at
   every update, or coalesced as interactive Blender does for solves slower than
@@ -57,6 +58,8 @@ def one_interactive_iteration():
 
 BIND_METHODS = ("naive", "lse", "arap")
 UPDATE_METHODS = ("naive", "lse")
+# Live updates through the extension: arap's as a window's drag solves it (live.py).
+LIVE_METHODS = (*UPDATE_METHODS, "arap")
 # The drags measure scheduling (how many solves an update sequence costs), so
 # the cheapest method serves; coalescing is forced whatever its speed.
 DRAG_METHOD = "naive"
@@ -78,7 +81,7 @@ class Project:
     backend = "auto"
     phases = (
         *(f"bind_{m}" for m in BIND_METHODS),
-        *(f"update_{m}" for m in UPDATE_METHODS),
+        *(f"update_{m}" for m in LIVE_METHODS),
         *(f"drag_{k}" for k in DRAG_KINDS),
         *(f"deform_{m}" for m in UPDATE_METHODS),
         *(f"targets_{m}" for m in UPDATE_METHODS),

@@ -13,6 +13,7 @@ BIND_PHASES = ("project.bind_naive", "project.bind_lse", "project.bind_arap")
 UPDATE_PHASES = (
     "project.update_naive",
     "project.update_lse",
+    "project.update_arap",
     "project.deform_naive",
     "project.deform_lse",
     "project.targets_naive",
@@ -23,6 +24,7 @@ UPDATE_PHASES = (
 FLOOR_OF = {
     "project.update_naive": "project.floor_naive",
     "project.update_lse": "project.floor_naive",
+    "project.update_arap": "project.floor_laplacian",
     "project.deform_naive": "project.floor_naive",
     "project.deform_lse": "project.floor_naive",
     "project.targets_naive": "project.floor_naive",
@@ -52,6 +54,7 @@ LABELS = {
     "project.bind_arap": "project bind, arap",
     "project.update_naive": "project update, naive",
     "project.update_lse": "project update, lse",
+    "project.update_arap": "project update, arap (a window's drag)",
     "project.drag_synchronous": "project drag, naive, synchronous",
     "project.drag_coalesced": "project drag, naive, coalesced",
     "project.deform_naive": "… of which engine deform_affine, naive",
@@ -79,8 +82,16 @@ TARGETS = (
     ("lse bind ≤ 0.1 × modifier bind", "project.bind_lse / blender.bind", 0.1),
     ("arap bind ≤ 0.1 × modifier bind", "project.bind_arap / blender.bind", 0.1),
     ("ARAP iteration ≤ 0.5 × libigl", "project.arap_iteration / libigl.iteration", 0.5),
+    ("ARAP drag update ≤ 2 × naive update", "project.update_arap / project.update_naive", 2.0),
     ("ARAP precomputation ≤ 1 × libigl", "project.bind_arap / libigl.precompute", 1.0),
 )
+# The large tier's targets, in seconds (issue 12).
+LARGE_TARGETS = (
+    ("large tier: arap bind ≤ 60 s", "project.bind_arap", 60.0),
+    ("large tier: arap drag update ≤ 50 ms", "project.update_arap", 0.05),
+)
+# Ratios that are targets but no column of the table: ARAP's drag against the naive update.
+EXTRA_PAIRS = [("project.update_arap", "project.update_naive")]
 TARGET_MIN_VERTICES = 50_000
 MEMORY_LIMIT_MB = 2048.0
 CONVERGENCE_LIMIT = 25
@@ -100,6 +111,7 @@ def ratios(phases):
     medians. With one sample each (binds) it is the quotient of the two.
     """
     pairs = [(phase, peer) for phase, peers in COUNTERPARTS.items() for peer in peers]
+    pairs += EXTRA_PAIRS
     # ``--compare-backend``: each project phase against the same phase on that backend.
     pairs += [
         ("project." + key.partition(".")[2], key) for key in phases if key.startswith("project@")
@@ -130,8 +142,11 @@ def growth(cases):
     return result
 
 
-def targets(cases, convergence, converged_solve=()):
-    """Each target with its value per qualifying case and whether it is met."""
+def targets(cases, convergence, converged_solve=(), large_tier=None):
+    """Each target with its value per qualifying case and whether it is met.
+
+    `large_tier` is the large tier's case (``--large``) or None; its targets are in seconds.
+    """
     result = []
     large = [case for case in cases if case["vertices"] >= TARGET_MIN_VERTICES]
     for name, key, limit in TARGETS:
@@ -179,6 +194,11 @@ def targets(cases, convergence, converged_solve=()):
             "no converged solve measured",
         )
     )
+    for name, phase, limit in LARGE_TARGETS:
+        values = {}
+        if large_tier is not None and phase in large_tier["phases"]:
+            values = {large_tier["name"]: large_tier["phases"][phase]["median_s"]}
+        result.append(_target(name, limit, values, "no large tier (--large)"))
     return result
 
 
@@ -425,6 +445,9 @@ def render(result):
             if solver == "iterative":
                 solver += f" ({lse['cg_iterations']} CG iterations at bind)"
             outcome += f"; lse solver: {solver}"
+        drag = case["facts"].get("project", {}).get("update_arap", {})
+        if "from_converged" in drag:
+            outcome += f"; arap drag update {_ratio(drag['from_converged'])} × scale from converged"
         parts += [
             "",
             f"{case['name']}: {case['vertices']:,} vertices, {case['triangles']:,} triangles, "
@@ -456,5 +479,14 @@ def render(result):
             "ARAP converged solve (target: ≤ 0.1% of the diagonal from a 1000-iteration "
             "reference in ≤ the time of 30 warm iterations):",
             converged_solve_table(result),
+        ]
+    large = result.get("large")
+    if large:
+        drag = large["facts"].get("project", {}).get("update_arap", {})
+        parts += [
+            "",
+            f"Large tier: {large['name']}, {large['vertices']:,} vertices; arap drag update "
+            f"{_ratio(drag.get('from_converged'))} × scale from the converged shape",
+            case_table(large),
         ]
     return "\n".join(parts)

@@ -19,6 +19,11 @@ from .worker import system_class
 SYSTEMS = ("blender", "project", "libigl")
 FULL_SIZES = (10_000, 50_000, 100_000)
 QUICK_SIZES = (2_000, 5_000)
+# The large tier (``--large``): a tube of this many vertices, measured on the
+# phases its targets name only (a modifier bind there takes minutes), without
+# memory (each fresh process would bind it again).
+LARGE_SIZE = 1_000_000
+LARGE_PHASES = ("project.bind_arap", "project.update_naive", "project.update_arap")
 WARM_UP_SIZE = 300
 # A phase whose samples all stay under this keeps being sampled up to
 # ``Options.fast_repeats`` times: its median and its paired ratios then rest on
@@ -41,6 +46,7 @@ class Options:
     phases: tuple | None = None
     # A concrete backend measured beside "auto" as system "project@<backend>".
     compare_backend: str | None = None
+    large: bool = False
 
 
 def system_names(options):
@@ -219,6 +225,7 @@ def meta(options):
         "sizes": list(options.sizes),
         "phases": list(options.phases) if options.phases else "all",
         "compare_backend": options.compare_backend,
+        "large": LARGE_SIZE if options.large else None,
     }
 
 
@@ -230,6 +237,11 @@ def run(options):
     for case in cases(options):
         log(f"{case.name} ({len(case.vertices)} vertices)")
         result["cases"].append(measure_case(case, options))
+    if options.large:
+        case = meshes.tube(LARGE_SIZE)
+        log(f"{case.name} ({len(case.vertices)} vertices), the large tier")
+        tier = dataclasses.replace(options, phases=LARGE_PHASES, memory=False)
+        result["large"] = measure_case(case, tier)
     paths = {
         case["facts"]["project"]["update_naive"]["mode"]
         for case in result["cases"]
@@ -252,6 +264,6 @@ def run(options):
         result["converged_solve"] = []
     result["growth"] = report.growth(result["cases"])
     result["targets"] = report.targets(
-        result["cases"], result["convergence"], result["converged_solve"]
+        result["cases"], result["convergence"], result["converged_solve"], result.get("large")
     )
     return result

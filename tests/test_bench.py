@@ -20,7 +20,8 @@ pytestmark = [pytest.mark.blender, pytest.mark.slow]  # one quick benchmark run:
 SIZES = (300, 600)
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 PROJECT_PHASES = {
-    "bind_naive", "bind_lse", "bind_arap", "update_naive", "update_lse", "drag_synchronous",
+    "bind_naive", "bind_lse", "bind_arap", "update_naive", "update_lse", "update_arap",
+    "drag_synchronous",
     "drag_coalesced", "deform_naive", "deform_lse", "targets_naive", "targets_lse",
     "arap_iteration", "arap_first_iteration", "distortion_stretch", "distortion_arap",
     "floor_naive", "floor_laplacian",
@@ -80,6 +81,7 @@ def test_ratios_are_the_medians_of_same_round_quotients(run):
         expected = {
             f"{phase} / {peer}" for phase, peers in report.COUNTERPARTS.items() for peer in peers
         }
+        expected |= {f"{phase} / {peer}" for phase, peer in report.EXTRA_PAIRS}
         assert set(case["ratios"]) == expected
         for key, value in case["ratios"].items():
             numerator, denominator = (phases[name]["samples_s"] for name in key.split(" / "))
@@ -119,6 +121,12 @@ def test_systems_really_deformed(run):
             assert live["mesh_vs_engine"] < 1e-5  # float32 mesh vs float64 engine
             assert live["constraint_miss"] < 1e-5
         project = case["facts"]["project"]
+        # ARAP's drag update takes the interactive shape, as a window's drag does,
+        # with the constraints exact; how far it is from converged is reported.
+        drag = project["update_arap"]
+        assert drag["result"] == "interactive"
+        assert drag["largest_displacement"] > 0.1 and drag["constraint_miss"] < 1e-5
+        assert 0.0 <= drag["from_converged"] < drag["largest_displacement"]
         synchronous, coalesced = project["drag_synchronous"], project["drag_coalesced"]
         assert synchronous["solves"] == synchronous["moves"] == coalesced["moves"] > 1
         assert coalesced["solves"] == 1  # at the last pose: its mesh is the engine's below
@@ -189,3 +197,24 @@ def test_a_focused_run_measures_the_chosen_phases_beside_a_backend(tmp_path):
         key = report.ratio_key(f"project.{phase}", f"project@cholmod.{phase}")
         assert case["ratios"][key] == pytest.approx(statistics.median(quotients), rel=1e-12)
     assert "auto ÷ cholmod" in done.stdout
+
+
+def test_large_tier_targets_are_its_medians_in_seconds():
+    from bench.__main__ import options_from
+
+    options, _ = options_from(["--quick", "--large"])
+    assert options.large and not options_from(["--quick"])[0].large
+    tier = {
+        "name": "tube-1000k",
+        "phases": {
+            "project.bind_arap": {"median_s": 30.0},
+            "project.update_arap": {"median_s": 0.2},
+        },
+    }
+    by_name = {t["target"]: t for t in report.targets([], {}, (), tier)}
+    bind = by_name["large tier: arap bind ≤ 60 s"]
+    update = by_name["large tier: arap drag update ≤ 50 ms"]
+    assert bind["values"] == {"tube-1000k": 30.0} and bind["met"] is True
+    assert update["values"] == {"tube-1000k": 0.2} and update["met"] is False
+    without = {t["target"]: t for t in report.targets([], {}, ())}
+    assert without["large tier: arap bind ≤ 60 s"]["met"] is None
