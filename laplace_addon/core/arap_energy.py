@@ -100,20 +100,34 @@ def rest_stable_weights(rest, edges, weights):
     return stable
 
 
-def _spread(cells, vectors, cell_count):
-    """Index b·cells + i and value k_b for each term's cell i and 3-vector k, term-major.
+def _covariance_operator(cells, heads, spokes, spoke_sums, active, vertex_count):
+    """C (3·cells, n) CSR: row b·cells + i holds c_ib at column active[i], −k_ijb at each head j.
 
     Parameters
     ----------
-    cells : (t,) int64 cell indices
-    vectors : (t, 3) float64
-    cell_count : int
-
-    Returns
-    -------
-    indices : (3t,) int64, values : (3t,) float64
+    cells : (t,) int64 cell of each half-edge, heads : (t,) int64 its head vertex
+    spokes : (t, 3) float64 k_ij = w_ij e_ij, spoke_sums : (cells, 3) float64 c_i
+    active : (cells,) int64 the cells' vertices, vertex_count : int
     """
-    return (cells[:, None] + np.arange(3) * cell_count).ravel(), vectors.ravel()
+    cell_count = len(active)
+    order = np.argsort(cells, kind="stable")
+    row_lengths = np.bincount(cells, minlength=cell_count) + 1
+    starts = np.zeros(cell_count + 1, dtype=np.int64)
+    np.cumsum(row_lengths, out=starts[1:])
+    block = int(starts[-1])
+    own = np.zeros(block, dtype=bool)
+    own[starts[:-1]] = True
+    indices = np.empty(block, dtype=np.int64)
+    indices[own] = active
+    indices[~own] = heads[order]
+    data = np.empty((3, block))
+    data[:, own] = spoke_sums.T
+    data[:, ~own] = -spokes[order].T
+    indptr = np.concatenate([starts[:-1] + component * block for component in range(3)])
+    return sp.csr_matrix(
+        (data.ravel(), np.tile(indices, 3), np.append(indptr, 3 * block)),
+        shape=(3 * cell_count, vertex_count),
+    )
 
 
 class ArapTerms:
@@ -149,18 +163,11 @@ class ArapTerms:
 
         # Component-major (row 3a + b holds entry (a, b) of every cell): A's rows
         # 3a…3a+2 are C v'_a reshaped to (3, cells), where C's row b·cells + i holds
-        # c_ib at column i and −k_ijb at each column j.
-        own_rows, own_values = _spread(np.arange(cell_count), spoke_sums, cell_count)
-        spoke_rows, spoke_values = _spread(local[tails], -spokes, cell_count)
-        self._covariance_operator = sp.csr_matrix(
-            (
-                np.concatenate([own_values, spoke_values]),
-                (
-                    np.concatenate([own_rows, spoke_rows]),
-                    np.concatenate([np.repeat(self.active, 3), np.repeat(heads, 3)]),
-                ),
-            ),
-            shape=(3 * cell_count, vertex_count),
+        # c_ib at column i and −k_ijb at each column j. C is assembled in CSR form
+        # directly (a row per cell and component: its own column, then its
+        # spokes'), with one sort of the half-edges by cell and no COO pass.
+        self._covariance_operator = _covariance_operator(
+            local[tails], heads, spokes, spoke_sums, self.active, vertex_count
         )
         multiplicity = active[edges[:, 0]].astype(float) + active[edges[:, 1]]
         self._deformed_lengths = laplacian_from_edges(edges, multiplicity * weights, vertex_count)
@@ -187,13 +194,10 @@ class ArapTerms:
 
         Linear in the positions: the covariances of a displacement are the change it makes.
         """
-        cell_count = len(self.active)
-        covariances = np.empty((9, cell_count))
-        for a in range(3):
-            covariances[3 * a : 3 * a + 3] = (
-                self._covariance_operator @ np.ascontiguousarray(positions[:, a])
-            ).reshape(3, cell_count)
-        return covariances
+        # One pass over C for the three columns: (C V′)ᵀ's row a is C v′_a, whose
+        # (3, cells) reshape is A's rows 3a…3a+2.
+        product = self._covariance_operator @ np.ascontiguousarray(positions)
+        return np.ascontiguousarray(product.T).reshape(9, len(self.active))
 
     def _deformed_term(self, positions):
         return float(np.einsum("na,na->", positions, self._deformed_lengths @ positions))
@@ -238,10 +242,9 @@ class ArapTerms:
 
         Σ_i tr(R_iᵀ A_i(V')) = Σ_x v'_x · q_x for every V', and q = 2b at the unknowns.
         """
-        loads = np.empty((len(self.load_rows), 3))
-        for a in range(3):
-            loads[:, a] = self._load_operator @ rotations[3 * a : 3 * a + 3].ravel()
-        return loads
+        # Column a is Q r_a, r_a = rows 3a…3a+2 flattened: one pass over Q for all three.
+        columns = np.ascontiguousarray(rotations.reshape(3, -1).T)
+        return self._load_operator @ columns
 
     def right_hand_side(self, loads):
         """The global step's b at the unknowns, (u, 3), from ``loads(R)``."""

@@ -47,6 +47,19 @@ def per_vertex(active, rotations):
     return table
 
 
+def test_the_covariances_are_the_cells_weighted_edge_outer_products(problem):
+    rest, edges, weights, active, _, positions, _, terms = problem
+    # A_i = Σ_j w_ij (p_i − p_j)(v_i − v_j)ᵀ, one term per half-edge from an active tail.
+    tails, heads, w = half_edges(edges, weights, active)
+    outer = w[:, None, None] * np.einsum(
+        "ea,eb->eab", positions[tails] - positions[heads], rest[tails] - rest[heads]
+    )
+    expected = np.zeros((len(rest), 3, 3))
+    np.add.at(expected, tails, outer)
+    covariances = from_components(terms.covariances(positions))
+    np.testing.assert_allclose(covariances, expected[active], atol=1e-13)
+
+
 def test_the_energy_from_the_loads_is_the_spokes_energy(problem):
     rest, edges, weights, active, _, positions, rotations, terms = problem
     loads = terms.loads(to_components(rotations))
