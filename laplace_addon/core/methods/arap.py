@@ -5,13 +5,15 @@
 (the energy and its local and global steps: arap_energy.py), minimized over the
 unknowns two ways:
 
-- converged (``deform``'s default): trust-region Newton–CG on E(V′)
-  (arap_newton.py) until no vertex moves by more than ``options.tolerance``
-  of the bounding-box diagonal in an iteration, ``options.max_iterations``
-  Newton iterations at most. Its last steps converge quadratically, so that
-  rule lands within a few 1e-6 of the diagonal of the minimum, where a step
-  rule on local/global iterations would stop far from it (they crawl along
-  the slow modes: a step of 1e-5 there leaves errors of 1e-2);
+- converged (``deform``'s default): L-BFGS-accelerated local/global
+  iterations while each still lowers the energy by a thousandth of it, then
+  trust-region Newton–CG on E(V′) (arap_newton.py) until no vertex moves by
+  more than ``options.tolerance`` of the bounding-box diagonal in an
+  iteration, ``options.max_iterations`` Newton iterations at most. Its last
+  steps converge quadratically, so that rule lands within a few 1e-6 of the
+  diagonal of the minimum, where a step rule on local/global iterations would
+  stop far from it (they crawl along the slow modes: a step of 1e-5 there
+  leaves errors of 1e-2);
 - interactive (``interactive=True``): INTERACTIVE_ITERATIONS local/global
   iterations accelerated by L-BFGS with the factor as its initial inverse
   Hessian (lbfgs.py: an unaccelerated step is exactly a local/global
@@ -54,6 +56,12 @@ _SHORTEST_STEP = 1.0 / 64
 # What an interactive deform runs: L-BFGS iterations from the warm start, the
 # cost of the solve a drag had before the converged solve existed.
 INTERACTIVE_ITERATIONS = 10
+# The converged solve's first phase: L-BFGS until an iteration lowers the energy
+# by less than this fraction of it (measured on the tube bend at 20k and the
+# armadillo's turned head: 26–33% fewer back-substitutions than Newton from the
+# start; from 3e-4 to 3e-3 alike), for at most this many iterations.
+_NEWTON_FROM = 1e-3
+_DESCENT_ITERATIONS = 100
 # The rotations' Newton step tolerance (rad) of the converged solve's local steps.
 _EXACT_ROTATIONS = 1e-7
 
@@ -110,9 +118,19 @@ class ArapSolver:
             self.previous = (displacement, rotations)
             stats.energy_history, stats.energy = history, history[-1]
             return displacement
+        # Far from the minimum Newton's quadratic model is poor (the rotations turn
+        # within a step) and its trust region admits short steps only, where a
+        # local/global iteration, a single back-substitution, still lowers the
+        # energy by a good fraction: L-BFGS runs until it gains less than
+        # _NEWTON_FROM of the energy per iteration, Newton from there.
+        displacement, rotations, descent = self._lbfgs(
+            state, _DESCENT_ITERATIONS, stall=_NEWTON_FROM
+        )
+        state = (targets, displacement, rotations, descent[-1], None)
         result = arap_newton.finished(
             self._newton(state, options.tolerance, options.max_iterations, self.hessian)
         )
+        result.history[:1] = descent
         return self._keep(result, "converged")
 
     def refinement(self, targets):
@@ -192,11 +210,12 @@ class ArapSolver:
         moved = targets - self.problem.rest[self.problem.handles]
         return self.system.residual(displacement, moved, self._extra(loads))
 
-    def _lbfgs(self, state, iterations, memory=None):
+    def _lbfgs(self, state, iterations, memory=None, stall=0.0):
         """`iterations` L-BFGS-accelerated local/global iterations from `state` (``_start``).
 
         Returns the displacement, its rotations and the energy history. Stops
-        early only when no descent is left but rounding.
+        early when no descent is left but rounding, or after an iteration that
+        lowered the energy by less than `stall` of it.
         """
         targets, displacement, rotations, energy, loads = state
         terms, options = self.terms, self.problem.options
@@ -233,8 +252,11 @@ class ArapSolver:
             if candidate_energy > energy:
                 break  # no descent left but rounding
             step = candidate - displacement
+            gain = energy - candidate_energy
             displacement, rotations, energy = candidate, candidate_rotations, candidate_energy
             history.append(energy)
+            if gain < stall * abs(energy):
+                break
         return displacement, rotations, history
 
     def _newton(self, state, step_tolerance, max_iterations, hessian):
