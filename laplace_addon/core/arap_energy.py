@@ -52,7 +52,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from .laplacian import laplacian_from_edges
-from .rotations import closest_rotation_components
+from .pieces import finished
+from .rotations import closest_rotation_pieces
 from .scatter import scatter_sum
 
 # The local step takes one Newton step from the previous iteration's rotations:
@@ -224,14 +225,24 @@ class ArapTerms:
         rotations : (9, cells) float64, component-major (row 3a + b holds R_ab)
         energy : float, E(positions, rotations) over the active cells
         """
+        return finished(self.local_step_pieces(positions, previous, step_tolerance))
+
+    def local_step_pieces(self, positions, previous=None, step_tolerance=None):
+        """``local_step`` in pieces (pieces.py): a generator returning (rotations, energy).
+
+        It yields "covariances" after the covariances (a sparse product),
+        "rotations" after each block of cells (rotations.py:
+        ``closest_rotation_pieces``) and "energy" after the energy.
+        """
         if step_tolerance is None:
             step_tolerance = _LOCAL_STEP_TOLERANCE
         covariances = self.covariances(positions)
-        rotations = closest_rotation_components(
-            covariances, previous, step_tolerance=step_tolerance
-        )
+        yield "covariances"
+        rotations = yield from closest_rotation_pieces(covariances, previous, step_tolerance)
         alignment = float(np.einsum("kn,kn->", rotations, covariances))
-        return rotations, self._deformed_term(positions) + self._rest_term - 2.0 * alignment
+        energy = self._deformed_term(positions) + self._rest_term - 2.0 * alignment
+        yield "energy"
+        return rotations, energy
 
     def loads(self, rotations):
         """q(R) on ``load_rows``, (r, 3), for (9, cells) component-major rotations.

@@ -47,11 +47,16 @@ Sci. Comput. 17 (1996).
 """
 
 import dataclasses
+import functools
 
 import numpy as np
 
 from .inner import inner
 from .lbfgs import Lbfgs
+
+# ``finished`` is the solvers' way to run ``converging`` at once (a converged deform).
+from .pieces import finished as finished
+from .pieces import named
 
 # The trust region [Nocedal and Wright 2006, Algorithm 4.1]: a step is kept when
 # the energy falls by more than this fraction of the model's prediction; the
@@ -65,10 +70,11 @@ _ROUNDING = 1e-12
 _MAX_CG_ITERATIONS = 100
 # Curvature pairs of one CG run kept to precondition the next.
 _PAIRS = 40
-
-
-def _negated(function):
-    return lambda vector: -function(vector)
+# The pieces' sizes (pieces.py), so that none takes more than a few ms at 10⁵
+# vertices (bench/refinement.py): cells per block of a linearization or a
+# Hessian product, and curvature pairs per piece of the preconditioner's loops.
+_CELLS = 16384
+_PAIRS_PER_PIECE = 8
 
 
 # A cell's H_i counts as positive definite when its leading minors exceed this
@@ -114,42 +120,90 @@ class ReducedHessian:
         self._scattered = np.zeros((vertex_count, 3))
         self._unknown_count = len(unknown)
 
-    def at(self, positions, rotations):
-        """Linearize at `positions` (n, 3) and their local step's `rotations` (9, cells)."""
-        self.rotations = rotations
-        b = _transposed_product(rotations, self.terms.covariances(positions))
-        trace = b[0] + b[4] + b[8]
-        # H = tr(B) I − sym(B), its six distinct entries.
-        h00, h11, h22 = trace - b[0], trace - b[4], trace - b[8]
-        h01, h02, h12 = -0.5 * (b[1] + b[3]), -0.5 * (b[2] + b[6]), -0.5 * (b[5] + b[7])
-        c00 = h11 * h22 - h12 * h12
-        c01 = h02 * h12 - h01 * h22
-        c02 = h01 * h12 - h02 * h11
-        c11 = h00 * h22 - h02 * h02
-        c12 = h01 * h02 - h00 * h12
-        c22 = h00 * h11 - h01 * h01
-        determinant = h00 * c00 + h01 * c01 + h02 * c02
-        scale = np.abs(trace)
-        definite = (
-            (h00 > _DEFINITE * scale)
-            & (h00 * h11 - h01 * h01 > _DEFINITE * scale**2)
-            & (determinant > _DEFINITE * scale**3)
-        )
-        inverse_scale = np.where(definite, 1.0 / np.where(definite, determinant, 1.0), 0.0)
-        self._inverse = np.stack([c00, c01, c02, c11, c12, c22]) * inverse_scale
+    def at_pieces(self, positions, rotations):
+        """Linearize at `positions` (n, 3) and their local step's `rotations` (9, cells).
 
-    def apply(self, direction):
-        """H δ for a (u, 3) direction δ of the unknowns: (u, 3)."""
+        A generator (pieces.py): it yields "covariances" after the covariances
+        (a sparse product) and "cells" after each block of ``_CELLS`` cells'
+        H_i⁻¹.
+        """
+        self.rotations = rotations
+        covariances = self.terms.covariances(positions)
+        yield "covariances"
+        self._inverse = np.empty((6, rotations.shape[1]))
+        for block in _cell_blocks(rotations.shape[1]):
+            self._inverse[:, block] = _inverse_rotation_hessians(
+                rotations[:, block], covariances[:, block]
+            )
+            yield "cells"
+
+    def apply_pieces(self, direction):
+        """H δ for a (u, 3) direction δ of the unknowns: a generator returning (u, 3).
+
+        It yields (pieces.py) "covariances" after dA = A(δ), "cells" after each
+        block of ``_CELLS`` cells' dR_i, and "loads" after the product.
+        """
         self._scattered[self.unknown] = direction
         change = self.terms.covariances(self._scattered)
-        m = _transposed_product(self.rotations, change)
-        g0, g1, g2 = m[7] - m[5], m[2] - m[6], m[3] - m[1]
-        i00, i01, i02, i11, i12, i22 = self._inverse
-        w0 = i00 * g0 + i01 * g1 + i02 * g2
-        w1 = i01 * g0 + i11 * g1 + i12 * g2
-        w2 = i02 * g0 + i12 * g1 + i22 * g2
-        loads = self.terms.loads(_times_cross(self.rotations, w0, w1, w2))
-        return self.matrix @ direction - 0.5 * loads[: self._unknown_count]
+        yield "covariances"
+        turns = np.empty_like(self.rotations)
+        for block in _cell_blocks(self.rotations.shape[1]):
+            turns[:, block] = _rotation_changes(
+                self.rotations[:, block], change[:, block], self._inverse[:, block]
+            )
+            yield "cells"
+        loads = self.terms.loads(turns)
+        product = self.matrix @ direction - 0.5 * loads[: self._unknown_count]
+        yield "loads"
+        return product
+
+
+def _cell_blocks(cell_count):
+    """Slices of ``_CELLS`` consecutive cells covering `cell_count`."""
+    return [slice(start, start + _CELLS) for start in range(0, cell_count, _CELLS)]
+
+
+def _inverse_rotation_hessians(rotations, covariances):
+    """H_i⁻¹'s six distinct entries (6, c), zero where H_i is not positive definite.
+
+    H_i = tr(B_i) I − sym(B_i), B_i = R_iᵀ A_i, for component-major (9, c)
+    rotations and covariances.
+    """
+    b = _transposed_product(rotations, covariances)
+    trace = b[0] + b[4] + b[8]
+    # H = tr(B) I − sym(B), its six distinct entries.
+    h00, h11, h22 = trace - b[0], trace - b[4], trace - b[8]
+    h01, h02, h12 = -0.5 * (b[1] + b[3]), -0.5 * (b[2] + b[6]), -0.5 * (b[5] + b[7])
+    c00 = h11 * h22 - h12 * h12
+    c01 = h02 * h12 - h01 * h22
+    c02 = h01 * h12 - h02 * h11
+    c11 = h00 * h22 - h02 * h02
+    c12 = h01 * h02 - h00 * h12
+    c22 = h00 * h11 - h01 * h01
+    determinant = h00 * c00 + h01 * c01 + h02 * c02
+    scale = np.abs(trace)
+    definite = (
+        (h00 > _DEFINITE * scale)
+        & (h00 * h11 - h01 * h01 > _DEFINITE * scale**2)
+        & (determinant > _DEFINITE * scale**3)
+    )
+    inverse_scale = np.where(definite, 1.0 / np.where(definite, determinant, 1.0), 0.0)
+    return np.stack([c00, c01, c02, c11, c12, c22]) * inverse_scale
+
+
+def _rotation_changes(rotations, change, inverse):
+    """dR_i = R_i [ω_i]×, ω_i = H_i⁻¹ vee(R_iᵀ dA_i − dA_iᵀ R_i): (9, c).
+
+    For component-major (9, c) rotations and covariance changes dA, and the
+    (6, c) entries of H_i⁻¹ (``_inverse_rotation_hessians``).
+    """
+    m = _transposed_product(rotations, change)
+    g0, g1, g2 = m[7] - m[5], m[2] - m[6], m[3] - m[1]
+    i00, i01, i02, i11, i12, i22 = inverse
+    w0 = i00 * g0 + i01 * g1 + i02 * g2
+    w1 = i01 * g0 + i11 * g1 + i12 * g2
+    w2 = i02 * g0 + i12 * g1 + i22 * g2
+    return _times_cross(rotations, w0, w1, w2)
 
 
 def _transposed_product(r, a):
@@ -189,17 +243,18 @@ def steihaug_cg_pieces(
 
     Parameters
     ----------
-    apply : (u, 3) → (u, 3), the product with H
-    precondition : (u, 3) → (u, 3), M⁻¹ (SPD)
+    apply : (u, 3) → generator returning (u, 3), the product with H in pieces (pieces.py)
+    precondition : (u, 3) → generator returning (u, 3), M⁻¹ (SPD) in pieces
     gradient : (u, 3) float64, g
     radius : float > 0, the trust region's radius in the M norm
     tolerance : float, the relative residual at which CG stops inside the region
     max_iterations : int ≥ 1
     pairs : optional list, gets each direction d with positive curvature and H d
 
-    A generator: it yields the piece's name after each product with H and after each
-    preconditioner solve, so that a caller can spread it over time; its
-    return value (``StopIteration.value``) is
+    A generator: it yields the names of the pieces of each product with H
+    ("hessian product: …") and each preconditioner solve ("preconditioner: …"),
+    so that a caller can spread it over time; its return value
+    (``StopIteration.value``) is
 
     step : (u, 3) float64, p
     predicted : float, gᵀp + ½ pᵀHp (< 0 unless g = 0)
@@ -210,16 +265,14 @@ def steihaug_cg_pieces(
     step = np.zeros_like(gradient)
     step_m = np.zeros_like(gradient)  # M p
     residual = gradient.copy()  # g + H p
-    preconditioned = precondition(residual)
-    yield "preconditioner"
+    preconditioned = yield from named("preconditioner", precondition(residual))
     direction = -preconditioned
     direction_m = -residual  # M d, since M M⁻¹ r = r
     product = inner(residual, preconditioned)
     target = tolerance**2 * product
     iterations = 0
     while iterations < max_iterations:
-        curved = apply(direction)
-        yield "hessian product"
+        curved = yield from named("hessian product", apply(direction))
         iterations += 1
         curvature = inner(direction, curved)
         if curvature > 0 and pairs is not None:
@@ -240,8 +293,7 @@ def steihaug_cg_pieces(
         step += alpha * direction
         step_m += alpha * direction_m
         residual += alpha * curved
-        preconditioned = precondition(residual)
-        yield "preconditioner"
+        preconditioned = yield from named("preconditioner", precondition(residual))
         previous, product = product, inner(residual, preconditioned)
         if product <= target:
             break
@@ -252,18 +304,31 @@ def steihaug_cg_pieces(
     return step, 0.5 * inner(gradient + residual, step), True, iterations, length
 
 
-def finished(pieces):
-    """Run the generator `pieces` to its end: its return value."""
-    while True:
-        try:
-            next(pieces)
-        except StopIteration as stop:
-            return stop.value
+def _preconditioned_pieces(pairs, solve, residual):
+    """H_k r of L-BFGS from Q⁻¹ (``Lbfgs(…, solve)``'s −direction(r)) in pieces: (u, 3).
 
-
-def converge(*arguments, **keywords):
-    """``converging`` run to its end: its ``NewtonResult``."""
-    return finished(converging(*arguments, **keywords))
+    Nocedal's two loops over ``Lbfgs.pairs`` `pairs` (s, y, 1/sᵀy), the same
+    operations in the same order as ``Lbfgs.direction`` so the result is
+    identical, yielding "pairs" after each ``_PAIRS_PER_PIECE`` pairs (or the
+    last) of either loop and "back-substitution" after the solve with Q's
+    factor between them. No pairs: Q⁻¹ r.
+    """
+    q = residual.copy()
+    alphas = []
+    for count, (step, change, rho) in enumerate(reversed(pairs), 1):
+        alphas.append(rho * inner(step, q))
+        q -= alphas[-1] * change
+        if count % _PAIRS_PER_PIECE == 0 or count == len(pairs):
+            yield "pairs"
+    direction = solve(q)
+    yield "back-substitution"
+    for count, ((step, change, rho), alpha) in enumerate(
+        zip(pairs, reversed(alphas), strict=True), 1
+    ):
+        direction += (alpha - rho * inner(change, direction)) * step
+        if count % _PAIRS_PER_PIECE == 0 or count == len(pairs):
+            yield "pairs"
+    return direction
 
 
 def converging(
@@ -287,33 +352,38 @@ def converging(
     hessian : ReducedHessian
     precondition : (u, 3) → (u, 3), Q⁻¹ (the factored global step)
     gradient_at : (displacement, rotations) → (u, 3) half gradient g
-    energy_at : (displacement, rotations) → (rotations, energy), the local step there
-        (warm-started from the given rotations)
+    energy_at : (displacement, rotations) → generator (pieces.py) returning
+        (rotations, energy), the local step there in pieces (warm-started from the
+        given rotations)
     displacement : (u, 3), rotations : (9, cells), energy : float, the start
     positions_of : (u, 3) displacement → (n, 3) positions
     diagonal : float, the rest bounding box's diagonal
     step_tolerance : float ≥ 0, max_iterations : int ≥ 0 (trial steps, kept or not)
     max_cg_iterations : int, the cap of one inner solve
 
-    A generator, resumable between pieces of bounded cost (at most one of:
-    a gradient, a linearization, one CG iteration's Hessian product or
-    preconditioner solve, a trial step's local step): it yields the piece's
-    name after each and returns (``StopIteration.value``) the ``NewtonResult``. Nothing
-    it holds is shared with another run, so dropping it midway cancels it.
+    A generator (pieces.py), resumable between pieces of bounded cost: it
+    yields the piece's name after each and returns (``StopIteration.value``)
+    the ``NewtonResult``. A piece is a gradient, a sparse product over all cells
+    (covariances, loads), a block of ``_CELLS`` cells of a linearization or a
+    Hessian product, a back-substitution, ``_PAIRS_PER_PIECE`` curvature pairs of
+    a preconditioner's two loops or of its update, or a block of the trial
+    step's local step (energy_at's pieces); at n vertices none costs more than
+    O(n), and the blocks a bounded amount each. Nothing it holds is shared with
+    another run, so dropping it midway cancels it.
     """
     history = [energy]
     first_norm = radius = None
     iterations = cg_iterations = 0
     last_step, converged = np.inf, False
     gradient = None
-    preconditioner = precondition
+    preconditioner = functools.partial(_preconditioned_pieces, [], precondition)
     while iterations < max_iterations:
         if gradient is None:
             gradient = gradient_at(displacement, rotations)
             norm = np.sqrt(inner(gradient, gradient))
             yield "gradient"
-            hessian.at(positions_of(displacement), rotations)
-            yield "linearization"
+            linearization = hessian.at_pieces(positions_of(displacement), rotations)
+            yield from named("linearization", linearization)
         if norm == 0.0:
             last_step, converged = 0.0, True
             break
@@ -321,24 +391,34 @@ def converging(
         if radius is None:
             # The local/global step's length in the Q norm, √(gᵀQ⁻¹g): where the
             # first trust region begins.
-            radius = np.sqrt(inner(gradient, preconditioner(gradient)))
-            yield "preconditioner"
+            preconditioned = yield from named("preconditioner", preconditioner(gradient))
+            radius = np.sqrt(inner(gradient, preconditioned))
         forcing = min(0.5, np.sqrt(norm / first_norm))
         pairs = []
-        step, predicted, interior, taken, step_norm = yield from steihaug_cg_pieces(
-            hessian.apply, preconditioner, gradient, radius, forcing, max_cg_iterations, pairs
+        cg = steihaug_cg_pieces(
+            hessian.apply_pieces,
+            preconditioner,
+            gradient,
+            radius,
+            forcing,
+            max_cg_iterations,
+            pairs,
         )
+        step, predicted, interior, taken, step_norm = yield from cg
         cg_iterations += taken
         # The next CG runs preconditioned by Q⁻¹ updated with this run's curvature
         # pairs (d, H d) [Morales and Nocedal 2000]: they span the slow modes CG
         # had to find, so the next Newton step need not find them again.
         update = Lbfgs(_PAIRS, precondition)
-        for direction, curved in pairs[:: max(1, len(pairs) // _PAIRS)][-_PAIRS:]:
+        kept = pairs[:: max(1, len(pairs) // _PAIRS)][-_PAIRS:]
+        for count, (direction, curved) in enumerate(kept, 1):
             update.update(direction, curved)
-        preconditioner = _negated(update.direction)
+            if count % _PAIRS_PER_PIECE == 0 or count == len(kept):
+                yield "preconditioner update"
+        preconditioner = functools.partial(_preconditioned_pieces, update.pairs, precondition)
         iterations += 1
-        candidate_rotations, candidate_energy = energy_at(displacement + step, rotations)
-        yield "trial step"
+        trial = energy_at(displacement + step, rotations)
+        candidate_rotations, candidate_energy = yield from named("trial step", trial)
         # E's gradient and Hessian are 2g and 2H: the model predicts 2·predicted.
         ratio = (candidate_energy - energy) / (2.0 * predicted) if predicted < 0 else -1.0
         if ratio < _SHRINK_BELOW:

@@ -30,6 +30,8 @@ minimizer and the ARAP energy never increases.
 
 import numpy as np
 
+from .pieces import finished
+
 # Newton converges quadratically: after a step shorter than 1e-5 rad the error is
 # of order 1e-10 rad, so no further step is taken. Warm-started late ARAP
 # iterations then need a single step; at the converged fixed point the step
@@ -229,33 +231,33 @@ def _refine_block(a, r, max_steps, step_tolerance):
     return pending
 
 
-def refine_rotations(matrices, initial, max_steps=_MAX_STEPS, step_tolerance=_STEP_TOLERANCE):
-    """Newton steps on tr(Rᵀ A_i) from `initial`, never ending worse than it.
+def refine_rotations(matrices, rotations, max_steps=_MAX_STEPS, step_tolerance=_STEP_TOLERANCE):
+    """Newton steps on tr(Rᵀ A_i) from `rotations`, in place, never ending worse than them.
 
     Component-major: row 3a + b of a (9, n) array holds entry (a, b) of all n
     matrices. The columns are taken in blocks of ``_BLOCK`` so that the step's
     hundred-odd temporaries stay in cache (about three times faster than
-    whole-array passes at 10⁵ matrices).
+    whole-array passes at 10⁵ matrices), and the blocks are a generator's
+    pieces, so that a caller can spread them over time.
 
     Parameters
     ----------
     matrices : (9, n) float64, A_i component-major
-    initial : (9, n) float64 proper rotations to start from, component-major
+    rotations : (9, n) float64 C-contiguous proper rotations to start from,
+        component-major; updated in place to proper rotations with
+        tr(Rᵀ A_i) ≥ tr(startᵀ A_i)
     max_steps : int, Newton steps at most (fewer once every step is negligible)
     step_tolerance : float, rad: a matrix is done after a step shorter than this
 
-    Returns
-    -------
-    rotations : (9, n) float64, proper rotations with tr(Rᵀ A_i) ≥ tr(initialᵀ A_i)
-    pending : (p,) int64, the matrices still moving when the budget ran out
+    Yields
+    ------
+    pending : (p,) int64, after each block: its matrices still moving when the
+        budget ran out (indices into all n)
     """
-    rotations = np.array(initial, dtype=np.float64, order="C")
-    pending = []
     for start in range(0, matrices.shape[1], _BLOCK):
         block = slice(start, start + _BLOCK)
         moving = _refine_block(matrices[:, block], rotations[:, block], max_steps, step_tolerance)
-        pending.append(start + moving)
-    return rotations, np.concatenate(pending) if pending else np.empty(0, dtype=np.int64)
+        yield start + moving
 
 
 def closest_rotation_components(matrices, initial=None, step_tolerance=_STEP_TOLERANCE):
@@ -272,6 +274,17 @@ def closest_rotation_components(matrices, initial=None, step_tolerance=_STEP_TOL
     -------
     rotations : (9, n) float64, proper rotations (det = +1), component-major
     """
+    return finished(closest_rotation_pieces(matrices, initial, step_tolerance))
+
+
+def closest_rotation_pieces(matrices, initial=None, step_tolerance=_STEP_TOLERANCE):
+    """``closest_rotation_components`` in pieces (pieces.py), one per block of ``_BLOCK`` columns.
+
+    A generator: it yields "rotations" after each block (at most ``_MAX_STEPS``
+    Newton steps on ``_BLOCK`` matrices: a bounded cost) and returns the (9, n)
+    rotations; the SVDs of the matrices still moving after the step budget (few:
+    a rank-1 A, a far cold start) come after the last block.
+    """
     if initial is None:
         initial = np.repeat(np.eye(3).reshape(9, 1), matrices.shape[1], axis=1)
     # R depends on A_i's direction only: each is scaled to a largest entry of 1, so
@@ -279,11 +292,17 @@ def closest_rotation_components(matrices, initial=None, step_tolerance=_STEP_TOL
     # the motion's size.
     largest = np.abs(matrices).max(axis=0)
     matrices = matrices / np.where(largest > 0, largest, 1.0)
-    rotations, pending = refine_rotations(matrices, initial, step_tolerance=step_tolerance)
+    rotations = np.array(initial, dtype=np.float64, order="C")
+    pending = []
+    for moving in refine_rotations(matrices, rotations, step_tolerance=step_tolerance):
+        pending.append(moving)
+        yield "rotations"
+    pending = np.concatenate(pending) if pending else np.empty(0, dtype=np.int64)
     if len(pending):
         rotations[:, pending] = to_components(
             exact_closest_rotations(from_components(matrices[:, pending]))
         )
+    yield "rotations"
     return rotations
 
 

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from laplace_addon.core import LaplacianDeformer
-from laplace_addon.core.arap_newton import finished, steihaug_cg_pieces
+from laplace_addon.core.arap_newton import steihaug_cg_pieces
+from laplace_addon.core.pieces import finished
 from tests.meshes import tube, twisted_targets
 
 
@@ -31,9 +32,9 @@ def exact_gradient(solver, targets, displacement):
 def test_hessian_product_matches_finite_differences_of_the_gradient(bent):
     solver, targets, displacement = bent
     _, rotations = exact_gradient(solver, targets, displacement)
-    solver.hessian.at(solver._positions(targets, displacement), rotations)
+    finished(solver.hessian.at_pieces(solver._positions(targets, displacement), rotations))
     direction = np.random.default_rng(1).standard_normal(displacement.shape)
-    product = solver.hessian.apply(direction)
+    product = finished(solver.hessian.apply_pieces(direction))
     step = 1e-5
     difference = (
         exact_gradient(solver, targets, displacement + step * direction)[0]
@@ -43,6 +44,19 @@ def test_hessian_product_matches_finite_differences_of_the_gradient(bent):
     # The rotations' part is what Newton adds to the global step's matrix: not negligible.
     frozen = solver.system.matrix @ direction
     assert np.linalg.norm(frozen - difference) >= 1e-2 * np.linalg.norm(difference)
+
+
+def in_one_piece(function):
+    """`function` as a generator of pieces (pieces.py) with a single piece."""
+
+    def pieces(vector):
+        yield "all"
+        return function(vector)
+
+    return pieces
+
+
+identity = in_one_piece(lambda vector: vector)
 
 
 def test_steihaug_cg_solves_inside_the_region_and_stops_on_its_boundary():
@@ -56,21 +70,21 @@ def test_steihaug_cg_solves_inside_the_region_and_stops_on_its_boundary():
 
     solution = -np.linalg.solve(curvature, gradient.ravel()).reshape(4, 3)
     step, predicted, interior, _, length = finished(
-        steihaug_cg_pieces(apply, lambda vector: vector, gradient, 1e6, 1e-12, 50)
+        steihaug_cg_pieces(in_one_piece(apply), identity, gradient, 1e6, 1e-12, 50)
     )
     assert interior and np.allclose(step, solution, atol=1e-9)
     assert np.isclose(predicted, np.vdot(gradient, step) + 0.5 * np.vdot(step, apply(step)))
     assert np.isclose(length, np.linalg.norm(step))
     radius = 0.5 * np.linalg.norm(solution)
     step, predicted, interior, _, length = finished(
-        steihaug_cg_pieces(apply, lambda vector: vector, gradient, radius, 1e-12, 50)
+        steihaug_cg_pieces(in_one_piece(apply), identity, gradient, radius, 1e-12, 50)
     )
     assert not interior and np.isclose(np.linalg.norm(step), radius) and predicted < 0
     # Negative curvature: the step runs to the boundary along a descent direction.
     indefinite = curvature - 5.0 * np.eye(12)
     step, predicted, interior, _, _ = finished(steihaug_cg_pieces(
-        lambda vector: (indefinite @ vector.ravel()).reshape(4, 3),
-        lambda vector: vector, gradient, 1.0, 1e-12, 50,
+        in_one_piece(lambda vector: (indefinite @ vector.ravel()).reshape(4, 3)),
+        identity, gradient, 1.0, 1e-12, 50,
     ))  # fmt: skip
     assert not interior and np.isclose(np.linalg.norm(step), 1.0)
     assert np.vdot(gradient, step) < 0 and predicted < 0

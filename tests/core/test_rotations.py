@@ -50,14 +50,20 @@ def test_newton_rotations_match_the_svd_from_a_cold_start():
     )  # fmt: skip
 
 
+def refined(matrices, start, **keywords):
+    """``refine_rotations`` over every block from (n, 3, 3) `start`: (n, 3, 3), all pending."""
+    rotations = to_components(start)
+    pending = list(refine_rotations(to_components(matrices), rotations, **keywords))
+    return from_components(rotations), np.concatenate(pending)
+
+
 def test_a_warm_start_converges_in_two_newton_steps():
     matrices = random_matrices()
     exact = exact_closest_rotations(matrices)
     rng = np.random.default_rng(2)
     warm = exact @ rotation_from_vector(1e-3 * rng.normal(size=(len(matrices), 3)))
-    refined, pending = refine_rotations(to_components(matrices), to_components(warm), max_steps=2)
+    rotations, pending = refined(matrices, warm, max_steps=2)
     assert len(pending) == 0
-    rotations = from_components(refined)
     np.testing.assert_allclose(
         objective(rotations, matrices), objective(exact, matrices), atol=1e-12
     )
@@ -67,8 +73,7 @@ def test_refinement_never_ends_worse_than_its_start():
     matrices = random_matrices()
     rng = np.random.default_rng(3)
     start = rotation_from_vector(rng.normal(size=(len(matrices), 3)) * 2.0)
-    refined, _ = refine_rotations(to_components(matrices), to_components(start), max_steps=1)
-    rotations = from_components(refined)
+    rotations, _ = refined(matrices, start, max_steps=1)
     assert (objective(rotations, matrices) >= objective(start, matrices) - 1e-12).all()
     np.testing.assert_allclose(rotations @ np.swapaxes(rotations, 1, 2) - np.eye(3), 0, atol=1e-12)
     np.testing.assert_allclose(np.linalg.det(rotations), 1.0, atol=1e-12)
@@ -141,15 +146,12 @@ def test_a_loose_step_tolerance_stops_after_one_step_with_a_quadratic_error():
     exact = exact_closest_rotations(matrices)
     rng = np.random.default_rng(7)
     warm = exact @ rotation_from_vector(1e-3 * rng.normal(size=(len(matrices), 3)))
-    refined, pending = refine_rotations(
-        to_components(matrices), to_components(warm), max_steps=1, step_tolerance=1e-2
-    )
+    rotations, pending = refined(matrices, warm, max_steps=1, step_tolerance=1e-2)
     assert len(pending) == 0
-    rotations = from_components(refined)
     assert (objective(rotations, matrices) >= objective(warm, matrices) - 1e-12).all()
     gap = objective(exact, matrices) - objective(rotations, matrices)
     assert gap.max() <= 1e-6 * np.abs(matrices).max()
-    _, strict_pending = refine_rotations(to_components(matrices), to_components(warm), max_steps=1)
+    _, strict_pending = refined(matrices, warm, max_steps=1)
     assert len(strict_pending) > 0, "the default tolerance asks for a second step here"
 
 

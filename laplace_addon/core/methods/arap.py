@@ -248,8 +248,12 @@ class ArapSolver:
 
         def energy_at(displacement, rotations):
             # Newton's steps are long: the rotations are refined to rounding, so that
-            # the energy the line search compares is the eliminated one.
-            return self._local_step(targets, displacement, rotations, _EXACT_ROTATIONS)
+            # the energy the line search compares is the eliminated one. In pieces
+            # (``_local_step``'s), as a refinement runs them.
+            positions = self._positions(targets, displacement)
+            pieces = terms.local_step_pieces(positions, rotations, _EXACT_ROTATIONS)
+            rotations, energy = yield from pieces
+            return rotations, energy + self._soft_penalty_energy(positions, targets)
 
         return arap_newton.converging(
             hessian,
