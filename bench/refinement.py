@@ -8,8 +8,10 @@ runs them (warm-started, ``interactive=True``); then the refinement
 Blender timer runs it (blender/refinement.py). Reported: the refinement's
 wall time from the drag's stop to the converged shape (the slices' sum; in
 Blender add the settle delay, ``SETTLE_SECONDS``, and the redraws between
-slices), the longest slice (the longest the main loop is blocked) and the
-longest single piece, the slices' count, and the refined shape's largest vertex
+slices), the longest slice (the longest the main loop is blocked), how many
+slices overran the budget, the longest single piece, the median and the
+longest piece of each kind (a shared machine stretches a few pieces: the
+medians show what each costs), the slices' count, and the refined shape's largest vertex
 distance from the cold converged solve (``deform(warm_start=False)``) relative
 to the bounding-box diagonal, with that solve's time. Targets (issue 12):
 converged within 3 s at 100k, no slice over 1/30 s.
@@ -81,10 +83,12 @@ def measure(case, steps):
         "refine_s": float(sum(slices)),
         "slices": len(slices),
         "longest_slice_s": float(max(slices)),
+        "overrun_slices": sum(length > SLICE_SECONDS for length in slices),
         "longest_piece_s": max(pieces)[0],
-        "longest_by_kind": {
-            kind: max(seconds for seconds, name in pieces if name == kind)
+        "by_kind": {
+            kind: (float(np.median(times)), max(times))
             for kind in sorted({name for _, name in pieces})
+            for times in [[seconds for seconds, name in pieces if name == kind]]
         },
         "pieces": len(pieces),
         "cold_converged_s": cold_seconds,
@@ -106,16 +110,17 @@ def main(argv=None):
             f"{row['case']} ({row['vertices']} vertices): drag step {row['drag_median_s']:.3f} s "
             f"(median); refinement {row['refine_s']:.2f} s in {row['slices']} slices "
             f"(+ {SETTLE_SECONDS} s settle), longest slice {row['longest_slice_s'] * 1000:.1f} ms "
-            f"(budget {SLICE_SECONDS * 1000:.1f}), longest piece "
+            f"(budget {SLICE_SECONDS * 1000:.1f}; {row['overrun_slices']} over it), longest piece "
             f"{row['longest_piece_s'] * 1000:.1f} ms of {row['pieces']}; "
             f"{row['iterations']} Newton / {row['cg_iterations']} CG iterations, "
             f"{row['result']}; {row['distance_from_cold']:.1e} of the diagonal from the cold "
             f"converged solve ({row['cold_converged_s']:.2f} s)"
         )
-        longest = ", ".join(
-            f"{kind} {seconds * 1000:.1f} ms" for kind, seconds in row["longest_by_kind"].items()
+        kinds = ", ".join(
+            f"{kind} {median * 1000:.1f} / {longest * 1000:.1f}"
+            for kind, (median, longest) in row["by_kind"].items()
         )
-        print(f"  longest piece of each kind: {longest}")
+        print(f"  pieces of each kind, median / longest (ms): {kinds}")
 
 
 if __name__ == "__main__":

@@ -351,7 +351,8 @@ def converging(
     ----------
     hessian : ReducedHessian
     precondition : (u, 3) → (u, 3), Q⁻¹ (the factored global step)
-    gradient_at : (displacement, rotations) → (u, 3) half gradient g
+    gradient_at : (displacement, rotations) → generator (pieces.py) returning the
+        (u, 3) half gradient g
     energy_at : (displacement, rotations) → generator (pieces.py) returning
         (rotations, energy), the local step there in pieces (warm-started from the
         given rotations)
@@ -363,13 +364,14 @@ def converging(
 
     A generator (pieces.py), resumable between pieces of bounded cost: it
     yields the piece's name after each and returns (``StopIteration.value``)
-    the ``NewtonResult``. A piece is a gradient, a sparse product over all cells
-    (covariances, loads), a block of ``_CELLS`` cells of a linearization or a
-    Hessian product, a back-substitution, ``_PAIRS_PER_PIECE`` curvature pairs of
-    a preconditioner's two loops or of its update, or a block of the trial
-    step's local step (energy_at's pieces); at n vertices none costs more than
-    O(n), and the blocks a bounded amount each. Nothing it holds is shared with
-    another run, so dropping it midway cancels it.
+    the ``NewtonResult``. A piece is a sparse product over all cells
+    (covariances, loads) or the gradient's residual, a block of ``_CELLS``
+    cells of a linearization or a Hessian product, a back-substitution,
+    ``_PAIRS_PER_PIECE`` curvature pairs of a preconditioner's two loops or of
+    its update, or a block of the trial step's local step (energy_at's pieces);
+    at n vertices none costs more than O(n), and the blocks a bounded amount
+    each. Nothing it holds is shared with another run, so dropping it midway
+    cancels it.
     """
     history = [energy]
     first_norm = radius = None
@@ -379,9 +381,9 @@ def converging(
     preconditioner = functools.partial(_preconditioned_pieces, [], precondition)
     while iterations < max_iterations:
         if gradient is None:
-            gradient = gradient_at(displacement, rotations)
+            gradient = yield from named("gradient", gradient_at(displacement, rotations))
             norm = np.sqrt(inner(gradient, gradient))
-            yield "gradient"
+            yield "gradient: residual"
             linearization = hessian.at_pieces(positions_of(displacement), rotations)
             yield from named("linearization", linearization)
         if norm == 0.0:

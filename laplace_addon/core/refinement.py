@@ -2,12 +2,18 @@
 
 ``LaplacianDeformer.refinement()`` continues ``arap``'s converged solve
 (arap_newton.py: trust-region Newton–CG on E(V′) = min_R E(V′, R)) from the
-last interactive result. The solve is a generator of pieces, each of bounded
-cost: one gradient, one linearization, one CG iteration's Hessian product or
-preconditioner solve (one back-substitution with the bind's factor), or one
-trial step's local step; at n vertices each is O(n). A caller with a frame to
-spare runs pieces until its budget is spent (``run``), so a slice exceeds the
-budget by at most one piece, and resumes at the next frame.
+last interactive result. The solve is a generator of pieces (pieces.py), each of
+bounded cost: a gradient, a sparse product over the cells, a block of cells of
+a linearization, a Hessian product or a local step, a back-substitution with
+the bind's factor, a few curvature pairs of the preconditioner
+(arap_newton.py: ``converging``); at n vertices none is more than O(n), and at
+10⁵ vertices none takes more than a fraction of a frame. A caller with a frame
+to spare runs pieces while the next one is expected to fit its budget
+(``run``), and the next slice resumes at the next frame. The solve's pieces
+come in a near-fixed order (a CG iteration's are the same every time), so the
+next is expected to take as long as the longest of the last ``RECENT_PIECES``
+that followed a piece of the same name as the last one: a slice exceeds the
+budget only by what a piece exceeds that, and at most by one piece.
 
 A refinement is single-threaded and holds its own Newton state, so a deform
 between two slices leaves it intact but makes it stale: its result would
@@ -19,9 +25,15 @@ and the deformer's callbacks (positions from it; whether no deform came since;
 the error for a floating-point overflow). Output: ``positions`` (n, 3) float64.
 """
 
+import collections
 import time
 
 import numpy as np
+
+# How many of the pieces that followed one of a name the next piece after it is
+# expected to be as long as the longest of: a few, so that one stretched by
+# another process is soon forgotten.
+RECENT_PIECES = 8
 
 
 class Refinement:
@@ -42,7 +54,10 @@ class Refinement:
         self.positions = None
         self.pieces = 0
         self.seconds = 0.0
-        self.last_piece = ""  # the name of the piece run last ("hessian product", …)
+        self.last_piece = ""  # the name of the piece run last ("hessian product: loads", …)
+        # Name → seconds of the last RECENT_PIECES pieces that followed one of that name.
+        self._following = collections.defaultdict(lambda: collections.deque(maxlen=RECENT_PIECES))
+        self._longest = 0.0  # seconds of the longest piece so far
 
     @property
     def done(self):
@@ -79,14 +94,26 @@ class Refinement:
         return self.done
 
     def run(self, budget_seconds, clock=time.perf_counter):
-        """Run pieces until finished or `budget_seconds` of `clock` have passed. True once finished.
+        """Run pieces while the next is expected to end within `budget_seconds` of `clock`.
 
-        The budget is checked after each piece, so a slice lasts at most the
-        budget plus one piece. At least one piece runs, so a slice always
-        progresses.
+        True once finished. The next piece is expected to last (on `clock`) as
+        long as the longest of the last ``RECENT_PIECES`` that followed a piece
+        of the last one's name, or as the longest so far after a name not seen
+        before; a slice lasts at most the budget plus what a piece exceeds
+        that, and never more than the budget plus one piece. At least one piece
+        runs, so a slice always progresses.
         """
         start = clock()
-        while not self.step():
-            if clock() - start >= budget_seconds:
+        while True:
+            previous = self.last_piece
+            before = clock()
+            finished = self.step()
+            after = clock()
+            self._following[previous].append(after - before)
+            self._longest = max(self._longest, after - before)
+            if finished:
+                return True
+            following = self._following.get(self.last_piece)
+            expected = max(following) if following else self._longest
+            if after - start + expected > budget_seconds:
                 return False
-        return True

@@ -302,7 +302,6 @@ def closest_rotation_pieces(matrices, initial=None, step_tolerance=_STEP_TOLERAN
         rotations[:, pending] = to_components(
             exact_closest_rotations(from_components(matrices[:, pending]))
         )
-    yield "rotations"
     return rotations
 
 

@@ -141,14 +141,15 @@ def test_a_move_interrupts_the_refinement_and_its_result_is_never_written(
     assert np.abs(refined - cold_converged(obj)).max() <= 10 * tolerance
 
 
-def test_no_slice_exceeds_its_budget_by_more_than_one_piece(
+def test_no_slice_exceeds_its_budget_when_its_pieces_are_alike(
     bound_strip, interactive, clock, monkeypatch
 ):
     obj, empty = bound_strip
     drag(empty, 1.0)
     settle(clock)
-    # Every piece lasts `piece` on the clock; reading it costs nothing.
-    piece = refinement.SLICE_SECONDS / 7
+    # Every piece lasts `piece` on the clock (seven fit in a slice, an eighth would
+    # overrun it); reading the clock costs nothing.
+    piece = refinement.SLICE_SECONDS / 7.5
     step = Refinement.step
 
     def timed_step(self):
@@ -164,8 +165,8 @@ def test_no_slice_exceeds_its_budget_by_more_than_one_piece(
         if interval is None:
             break
     assert len(slices) > 1
-    assert max(slices) <= refinement.SLICE_SECONDS + piece + 1e-12
-    assert all(length >= refinement.SLICE_SECONDS for length in slices[:-1])
+    assert max(slices) <= refinement.SLICE_SECONDS
+    assert all(length > refinement.SLICE_SECONDS - piece for length in slices[:-1])
     assert stats(obj).result == "refined"
 
 

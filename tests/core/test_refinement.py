@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from laplace_addon.core import LaplacianDeformer
+from laplace_addon.core import LaplacianDeformer, arap_newton, rotations
+from laplace_addon.core.arap_energy import ArapTerms
 from tests.meshes import diagonal, twisted_targets
 
 TOLERANCE = 1e-5
@@ -120,33 +121,117 @@ class FakeClock:
         return self.now
 
 
-def test_a_slice_exceeds_its_budget_by_at_most_one_piece(small_tube, monkeypatch):
-    deformer, targets = bound(small_tube)
-    deformer.deform(targets, interactive=True)
-    refinement = deformer.refinement()
-    clock = FakeClock()
-    # Pieces of irregular cost, up to `longest`, on the fake clock.
-    rng = np.random.default_rng(7)
-    longest = 0.02
+def sliced(refinement, clock, cost, budget, monkeypatch):
+    """Run `refinement` in slices of `budget` on the fake `clock`, each piece costing
+    `cost()` seconds of it: (seconds, pieces) of each slice."""
     step = refinement.step
 
     def timed_step():
-        clock.now += rng.uniform(0.1, 1.0) * longest
+        clock.now += cost()
         return step()
 
     monkeypatch.setattr(refinement, "step", timed_step)
-    budget = 1.0 / 30.0
     slices = []
     while True:
         start, pieces = clock.now, refinement.pieces
         finished = refinement.run(budget, clock)
         slices.append((clock.now - start, refinement.pieces - pieces))
         if finished:
-            break
+            return slices
+
+
+def test_a_slice_ends_before_a_piece_that_would_overrun_its_budget(small_tube, monkeypatch):
+    deformer, targets = bound(small_tube)
+    deformer.deform(targets, interactive=True)
+    refinement = deformer.refinement()
+    budget = 1.0 / 30.0
+    slices = sliced(refinement, FakeClock(), lambda: 0.007, budget, monkeypatch)
+    assert len(slices) > 2
+    # Pieces of 7 ms: four fit in 33 ms, a fifth would end at 35 ms.
+    assert all(length <= budget for length, _ in slices)
+    assert all(pieces == 4 for _, pieces in slices[:-1])
+    cold = deformer.deform(targets, warm_start=False)
+    assert np.abs(refinement.positions - cold).max() <= 10 * TOLERANCE * diagonal(small_tube[0])
+
+
+def test_a_slice_exceeds_its_budget_by_at_most_one_piece(small_tube, monkeypatch):
+    deformer, targets = bound(small_tube)
+    deformer.deform(targets, interactive=True)
+    refinement = deformer.refinement()
+    # Pieces of irregular cost, up to `longest`, on the fake clock.
+    rng = np.random.default_rng(7)
+    longest = 0.02
+    budget = 1.0 / 30.0
+    slices = sliced(
+        refinement, FakeClock(), lambda: rng.uniform(0.1, 1.0) * longest, budget, monkeypatch
+    )
     assert len(slices) > 2
     assert all(length <= budget + longest for length, _ in slices)
     assert all(pieces >= 1 for _, pieces in slices)  # every slice progresses
-    # A slice ends once its budget is spent: every one but the last reached it.
-    assert all(length >= budget for length, _ in slices[:-1])
+    # A slice ends only when another piece as long as a recent one might not fit.
+    assert all(length > budget - longest for length, _ in slices[:-1])
     cold = deformer.deform(targets, warm_start=False)
     assert np.abs(refinement.positions - cold).max() <= 10 * TOLERANCE * diagonal(small_tube[0])
+
+
+def test_every_piece_is_bounded_and_the_pieces_change_no_iterate(small_tube, monkeypatch):
+    # Blocks far smaller than the mesh, so that its 160 cells make several of them.
+    cells, pairs = 16, 1
+    monkeypatch.setattr(rotations, "_BLOCK", cells)
+    monkeypatch.setattr(arap_newton, "_CELLS", cells)
+    monkeypatch.setattr(arap_newton, "_PAIRS_PER_PIECE", pairs)
+    deformer, targets = bound(small_tube)
+    unsliced = bound(small_tube)[0]
+    for each in (deformer, unsliced):
+        each.deform(targets, interactive=True)
+    converged = unsliced.deform(targets)  # the same solve from the same start, at once
+    # Every part of the work whose cost grows with the mesh, logged as it runs.
+    work = []
+
+    def logged(kind, function, width=None):
+        def run(*arguments):
+            work.append((kind, None if width is None else width(*arguments)))
+            return function(*arguments)
+
+        return run
+
+    def columns(*arguments):
+        return arguments[1].shape[1]
+
+    monkeypatch.setattr(
+        rotations, "_refine_block", logged("cells", rotations._refine_block, columns)
+    )
+    for name in ("_inverse_rotation_hessians", "_rotation_changes"):
+        monkeypatch.setattr(arap_newton, name, logged("cells", getattr(arap_newton, name), columns))
+    for name in ("covariances", "loads"):
+        monkeypatch.setattr(ArapTerms, name, logged("sparse", getattr(ArapTerms, name)))
+    monkeypatch.setattr(arap_newton, "inner", logged("inner", arap_newton.inner))
+    factorization = deformer._solver.system.factorization
+    monkeypatch.setattr(factorization, "solve", logged("sparse", factorization.solve))
+
+    refinement = deformer.refinement()
+    names = []
+    while not refinement.step():
+        names.append(refinement.last_piece)
+        kinds = [kind for kind, _ in work]
+        # One sparse product (covariances, loads, a back-substitution) or one block
+        # of cells at most, and a piece's pairs' inner products besides a CG step's
+        # own (five at most, on the trust region's boundary).
+        assert kinds.count("sparse") + kinds.count("cells") <= 1, (names[-1], work)
+        assert all(width <= cells for kind, width in work if kind == "cells")
+        assert kinds.count("inner") <= pairs + 5, (names[-1], kinds.count("inner"))
+        work.clear()
+
+    cell_count = deformer._solver.terms.active.size
+    assert cell_count > 6 * cells
+    trial = names.index("trial step: covariances")
+    blocks = names[trial + 1 :].index("trial step: energy")
+    assert blocks == -(-cell_count // cells)  # the local step split over its blocks
+    assert "hessian product: cells" in names
+    # A preconditioner's loop over its curvature pairs split over pieces.
+    assert any(
+        names[index : index + 2] == ["preconditioner: pairs"] * 2 for index in range(len(names))
+    )
+    # Bit for bit the converged deform's result: the pieces change no arithmetic.
+    np.testing.assert_array_equal(refinement.positions, converged)
+    assert deformer.stats.iterations == unsliced.stats.iterations

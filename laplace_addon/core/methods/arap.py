@@ -244,7 +244,9 @@ class ArapSolver:
         terms = self.terms
 
         def gradient_at(displacement, rotations):
-            return self._gradient(targets, displacement, terms.loads(rotations))
+            loads = terms.loads(rotations)
+            yield "loads"
+            return self._gradient(targets, displacement, loads)
 
         def energy_at(displacement, rotations):
             # Newton's steps are long: the rotations are refined to rounding, so that
