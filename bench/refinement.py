@@ -8,13 +8,14 @@ runs them (warm-started, ``interactive=True``); then the refinement
 Blender timer runs it (blender/refinement.py). Reported: the refinement's
 wall time from the drag's stop to the converged shape (the slices' sum; in
 Blender add the settle delay, ``SETTLE_SECONDS``, and the redraws between
-slices), the longest slice (the longest the main loop is blocked), how many
-slices overran the budget, the longest single piece, the median and the
-longest piece of each kind (a shared machine stretches a few pieces: the
-medians show what each costs), the slices' count, and the refined shape's largest vertex
-distance from the cold converged solve (``deform(warm_start=False)``) relative
-to the bounding-box diagonal, with that solve's time. Targets (issue 12):
-converged within 3 s at 100k, no slice over 1/30 s.
+slices), the median and the longest slice (the longest the main loop is
+blocked), how many slices overran the budget, the longest single piece, the
+median and the longest piece of each kind (a shared machine stretches a few
+pieces: the medians show what each costs), the slices' count, and the refined
+shape's largest vertex distance from the cold converged solve
+(``deform(warm_start=False)``) relative to the bounding-box diagonal, with that
+solve's time. Targets (issue 12): converged within 3 s at 100k, no slice over
+1/30 s.
 """
 
 import argparse
@@ -83,6 +84,7 @@ def measure(case, steps):
         "refine_s": float(sum(slices)),
         "slices": len(slices),
         "longest_slice_s": float(max(slices)),
+        "median_slice_s": float(np.median(slices)),
         "overrun_slices": sum(length > SLICE_SECONDS for length in slices),
         "longest_piece_s": max(pieces)[0],
         "by_kind": {
@@ -109,7 +111,8 @@ def main(argv=None):
         print(
             f"{row['case']} ({row['vertices']} vertices): drag step {row['drag_median_s']:.3f} s "
             f"(median); refinement {row['refine_s']:.2f} s in {row['slices']} slices "
-            f"(+ {SETTLE_SECONDS} s settle), longest slice {row['longest_slice_s'] * 1000:.1f} ms "
+            f"(+ {SETTLE_SECONDS} s settle), median slice {row['median_slice_s'] * 1000:.1f} ms, "
+            f"longest {row['longest_slice_s'] * 1000:.1f} ms "
             f"(budget {SLICE_SECONDS * 1000:.1f}; {row['overrun_slices']} over it), longest piece "
             f"{row['longest_piece_s'] * 1000:.1f} ms of {row['pieces']}; "
             f"{row['iterations']} Newton / {row['cg_iterations']} CG iterations, "
