@@ -3,17 +3,18 @@
 ``LaplacianDeformer.refinement()`` continues ``arap``'s converged solve
 (arap_newton.py: trust-region Newton–CG on E(V′) = min_R E(V′, R)) from the
 last interactive result. The solve is a generator of pieces (pieces.py), each of
-bounded cost: a gradient, a sparse product over the cells, a block of cells of
-a linearization, a Hessian product or a local step, a back-substitution with
-the bind's factor, a few curvature pairs of the preconditioner
-(arap_newton.py: ``converging``); at n vertices none is more than O(n), and at
-10⁵ vertices none takes more than a fraction of a frame. A caller with a frame
-to spare runs pieces while the next one is expected to fit its budget
-(``run``), and the next slice resumes at the next frame. The solve's pieces
-come in a near-fixed order (a CG iteration's are the same every time), so the
-next is expected to take as long as the longest of the last ``RECENT_PIECES``
-that followed a piece of the same name as the last one: a slice exceeds the
-budget only by what a piece exceeds that, and at most by one piece.
+bounded cost: a sparse product over the cells (covariances, loads), a
+gradient's residual, a block of cells of a linearization, a Hessian product or
+a local step, a back-substitution with the bind's factor, a few curvature
+pairs of the preconditioner (arap_newton.py: ``converging``); at n vertices
+none is more than O(n), and at 10⁵ vertices none takes more than a fraction of
+a frame. A caller with a frame to spare runs pieces while the next one is
+expected to fit its budget (``run``), and the next slice resumes at the next
+frame. The pieces come in a near-fixed order (a CG iteration's are the same
+every time), so the next is expected to take as long as the longest of the
+last ``RECENT_PIECES`` that followed a piece of the same name as the last one:
+a slice exceeds the budget only by what a piece exceeds that, and at most by
+one piece.
 
 A refinement is single-threaded and holds its own Newton state, so a deform
 between two slices leaves it intact but makes it stale: its result would
