@@ -10,8 +10,8 @@ iterations (memory 5) from the harmonic first guess, cached in REFERENCES. Schem
 all cold from the harmonic first guess:
 
 - ``lbfgs m=M``: L-BFGS-accelerated local/global iterations with M pairs, a fixed count;
-- ``newton``: the converged solve (trust-region Newton–CG, arap_newton.py) to the
-  step tolerance, as ``deform`` runs it.
+- ``newton``: the converged solve (L-BFGS while it gains, then trust-region
+  Newton–CG, arap_newton.py) to the step tolerance, as ``deform`` runs it.
 
 The budget is the time of 30 warm L-BFGS iterations (memory 5), measured just before
 and after each scheme (their mean). ``solves`` counts back-substitutions: one per
@@ -27,7 +27,8 @@ import time
 
 import numpy as np
 
-from laplace_addon.core import LaplacianDeformer, arap_newton
+from laplace_addon.core import LaplacianDeformer
+from laplace_addon.core.pieces import finished
 
 from .meshes import SHARED_MESHES, scan, tube
 
@@ -72,7 +73,7 @@ class Runner:
         """(positions, energy, iterations taken, seconds) after `iterations` L-BFGS iterations."""
         start = time.perf_counter()
         state = self.solver._start(self.local_targets, warm)
-        displacement, rotations, history = self.solver._lbfgs(state, iterations, memory)
+        displacement, rotations, history = finished(self.solver._lbfgs(state, iterations, memory))
         seconds = time.perf_counter() - start
         self.solver.previous = (displacement, rotations)
         return self.positions(displacement), history[-1], len(history) - 1, seconds
@@ -80,11 +81,7 @@ class Runner:
     def newton(self, tolerance):
         start = time.perf_counter()
         state = self.solver._start(self.local_targets, False)
-        result = arap_newton.finished(
-            self.solver._newton(
-                state, tolerance, self.deformer.options.max_iterations, self.solver.hessian
-            )
-        )
+        result = finished(self.solver._converging(state, self.solver.hessian, tolerance))
         seconds = time.perf_counter() - start
         return self.positions(result.displacement), result, seconds
 

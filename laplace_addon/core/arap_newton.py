@@ -47,10 +47,10 @@ Sci. Comput. 17 (1996).
 """
 
 import dataclasses
-import functools
 
 import numpy as np
 
+from . import lbfgs
 from .inner import inner
 from .lbfgs import Lbfgs
 
@@ -72,9 +72,8 @@ _MAX_CG_ITERATIONS = 100
 _PAIRS = 40
 # The pieces' sizes (pieces.py), so that none takes more than a few ms at 10⁵
 # vertices (bench/refinement.py): cells per block of a linearization or a
-# Hessian product, and curvature pairs per piece of the preconditioner's loops.
+# Hessian product (the preconditioner's loops: lbfgs.PAIRS_PER_PIECE).
 _CELLS = 16384
-_PAIRS_PER_PIECE = 8
 
 
 # A cell's H_i counts as positive definite when its leading minors exceed this
@@ -304,33 +303,6 @@ def steihaug_cg_pieces(
     return step, 0.5 * inner(gradient + residual, step), True, iterations, length
 
 
-def _preconditioned_pieces(pairs, solve, residual):
-    """H_k r of L-BFGS from Q⁻¹ (``Lbfgs(…, solve)``'s −direction(r)) in pieces: (u, 3).
-
-    Nocedal's two loops over ``Lbfgs.pairs`` `pairs` (s, y, 1/sᵀy), the same
-    operations in the same order as ``Lbfgs.direction`` so the result is
-    identical, yielding "pairs" after each ``_PAIRS_PER_PIECE`` pairs (or the
-    last) of either loop and "back-substitution" after the solve with Q's
-    factor between them. No pairs: Q⁻¹ r.
-    """
-    q = residual.copy()
-    alphas = []
-    for count, (step, change, rho) in enumerate(reversed(pairs), 1):
-        alphas.append(rho * inner(step, q))
-        q -= alphas[-1] * change
-        if count % _PAIRS_PER_PIECE == 0 or count == len(pairs):
-            yield "pairs"
-    direction = solve(q)
-    yield "back-substitution"
-    for count, ((step, change, rho), alpha) in enumerate(
-        zip(pairs, reversed(alphas), strict=True), 1
-    ):
-        direction += (alpha - rho * inner(change, direction)) * step
-        if count % _PAIRS_PER_PIECE == 0 or count == len(pairs):
-            yield "pairs"
-    return direction
-
-
 def converging(
     hessian,
     precondition,
@@ -367,7 +339,7 @@ def converging(
     the ``NewtonResult``. A piece is a sparse product over all cells
     (covariances, loads) or the gradient's residual, a block of ``_CELLS``
     cells of a linearization or a Hessian product, a back-substitution,
-    ``_PAIRS_PER_PIECE`` curvature pairs of a preconditioner's two loops or of
+    ``lbfgs.PAIRS_PER_PIECE`` curvature pairs of a preconditioner's two loops or of
     its update, or a block of the trial step's local step (energy_at's pieces);
     at n vertices none costs more than O(n), and the blocks a bounded amount
     each. Nothing it holds is shared with another run, so dropping it midway
@@ -378,7 +350,7 @@ def converging(
     iterations = cg_iterations = 0
     last_step, converged = np.inf, False
     gradient = None
-    preconditioner = functools.partial(_preconditioned_pieces, [], precondition)
+    preconditioner = Lbfgs(0, precondition).product_pieces
     while iterations < max_iterations:
         if gradient is None:
             gradient = yield from named("gradient", gradient_at(displacement, rotations))
@@ -415,9 +387,9 @@ def converging(
         kept = pairs[:: max(1, len(pairs) // _PAIRS)][-_PAIRS:]
         for count, (direction, curved) in enumerate(kept, 1):
             update.update(direction, curved)
-            if count % _PAIRS_PER_PIECE == 0 or count == len(kept):
+            if count % lbfgs.PAIRS_PER_PIECE == 0 or count == len(kept):
                 yield "preconditioner update"
-        preconditioner = functools.partial(_preconditioned_pieces, update.pairs, precondition)
+        preconditioner = update.product_pieces
         iterations += 1
         trial = energy_at(displacement + step, rotations)
         candidate_rotations, candidate_energy = yield from named("trial step", trial)

@@ -14,6 +14,11 @@ accepts; inner products are over all entries).
 import numpy as np
 
 from .inner import inner
+from .pieces import finished
+
+# The two loops yield after this many pairs (pieces.py), for a caller that runs
+# them in slices: at 100k vertices eight pairs cost about a back-substitution.
+PAIRS_PER_PIECE = 8
 
 
 class Lbfgs:
@@ -33,15 +38,33 @@ class Lbfgs:
         self.pairs = []
 
     def direction(self, gradient):
-        q = gradient.copy()
+        """−H_k g: (u, 3)."""
+        return -finished(self.product_pieces(gradient))
+
+    def product_pieces(self, vector):
+        """H_k v in pieces (pieces.py): a generator returning (u, 3).
+
+        Nocedal's two loops over the pairs, yielding "pairs" after each
+        PAIRS_PER_PIECE pairs (or the last) of either loop and "back-substitution"
+        after the initial inverse between them. Without pairs: the inverse's v.
+        """
+        pairs = self.pairs
+        q = vector.copy()
         alphas = []
-        for step, change, rho in reversed(self.pairs):
+        for count, (step, change, rho) in enumerate(reversed(pairs), 1):
             alphas.append(rho * inner(step, q))
             q -= alphas[-1] * change
-        direction = self.inverse(q)
-        for (step, change, rho), alpha in zip(self.pairs, reversed(alphas), strict=True):
-            direction += (alpha - rho * inner(change, direction)) * step
-        return -direction
+            if count % PAIRS_PER_PIECE == 0 or count == len(pairs):
+                yield "pairs"
+        product = self.inverse(q)
+        yield "back-substitution"
+        for count, ((step, change, rho), alpha) in enumerate(
+            zip(pairs, reversed(alphas), strict=True), 1
+        ):
+            product += (alpha - rho * inner(change, product)) * step
+            if count % PAIRS_PER_PIECE == 0 or count == len(pairs):
+                yield "pairs"
+        return product
 
     def update(self, step, change):
         curvature = inner(step, change)

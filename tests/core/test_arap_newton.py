@@ -3,9 +3,8 @@
 import numpy as np
 import pytest
 
-from laplace_addon.core import LaplacianDeformer, arap_newton
+from laplace_addon.core import LaplacianDeformer
 from laplace_addon.core.arap_newton import steihaug_cg_pieces
-from laplace_addon.core.lbfgs import Lbfgs
 from laplace_addon.core.pieces import finished
 from tests.meshes import tube, twisted_targets
 
@@ -19,7 +18,7 @@ def bent():
     targets = (twisted_targets(vertices, index[-1], degrees=120) - deformer._origin) / (
         deformer._unit
     )
-    displacement, _, _ = solver._lbfgs(solver._start(targets, False), 5)
+    displacement, _, _ = finished(solver._lbfgs(solver._start(targets, False), 5))
     return solver, targets, displacement
 
 
@@ -89,35 +88,3 @@ def test_steihaug_cg_solves_inside_the_region_and_stops_on_its_boundary():
     ))  # fmt: skip
     assert not interior and np.isclose(np.linalg.norm(step), 1.0)
     assert np.vdot(gradient, step) < 0 and predicted < 0
-
-
-def test_the_preconditioner_in_pieces_is_lbfgs_from_the_factor_exactly(monkeypatch):
-    monkeypatch.setattr(arap_newton, "_PAIRS_PER_PIECE", 3)
-    rng = np.random.default_rng(4)
-    system = rng.standard_normal((12, 12))
-    system = system @ system.T + 12 * np.eye(12)
-
-    def solve(vector):
-        return np.linalg.solve(system, vector.reshape(12)).reshape(4, 3)
-
-    lbfgs = Lbfgs(40, solve)
-    for _ in range(10):
-        step = rng.standard_normal((4, 3))
-        lbfgs.update(step, step + 0.1 * rng.standard_normal((4, 3)))
-    residual = rng.standard_normal((4, 3))
-    pieces = arap_newton._preconditioned_pieces(lbfgs.pairs, solve, residual)
-    names = []
-    while True:
-        try:
-            names.append(next(pieces))
-        except StopIteration as stop:
-            preconditioned = stop.value
-            break
-    # Each loop over the pairs in pieces of three, the back-substitution between them.
-    count = len(lbfgs.pairs)
-    assert count >= 7
-    loop = ["pairs"] * -(-count // 3)
-    assert names == [*loop, "back-substitution", *loop]
-    np.testing.assert_array_equal(preconditioned, -lbfgs.direction(residual))
-    no_pairs = finished(arap_newton._preconditioned_pieces([], solve, residual))
-    np.testing.assert_array_equal(no_pairs, solve(residual))

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from laplace_addon.core import LaplacianDeformer, arap_newton, rotations
+from laplace_addon.core import LaplacianDeformer, arap_newton, lbfgs, rotations
 from laplace_addon.core.arap_energy import ArapTerms
 from tests.meshes import diagonal, twisted_targets
 
@@ -179,7 +179,7 @@ def test_every_piece_is_bounded_and_the_pieces_change_no_iterate(small_tube, mon
     cells, pairs = 16, 1
     monkeypatch.setattr(rotations, "_BLOCK", cells)
     monkeypatch.setattr(arap_newton, "_CELLS", cells)
-    monkeypatch.setattr(arap_newton, "_PAIRS_PER_PIECE", pairs)
+    monkeypatch.setattr(lbfgs, "PAIRS_PER_PIECE", pairs)
     deformer, targets = bound(small_tube)
     unsliced = bound(small_tube)[0]
     for each in (deformer, unsliced):
@@ -205,7 +205,8 @@ def test_every_piece_is_bounded_and_the_pieces_change_no_iterate(small_tube, mon
         monkeypatch.setattr(arap_newton, name, logged("cells", getattr(arap_newton, name), columns))
     for name in ("covariances", "loads"):
         monkeypatch.setattr(ArapTerms, name, logged("sparse", getattr(ArapTerms, name)))
-    monkeypatch.setattr(arap_newton, "inner", logged("inner", arap_newton.inner))
+    for module in (arap_newton, lbfgs):
+        monkeypatch.setattr(module, "inner", logged("inner", module.inner))
     factorization = deformer._solver.system.factorization
     monkeypatch.setattr(factorization, "solve", logged("sparse", factorization.solve))
 
@@ -215,11 +216,12 @@ def test_every_piece_is_bounded_and_the_pieces_change_no_iterate(small_tube, mon
         names.append(refinement.last_piece)
         kinds = [kind for kind, _ in work]
         # One sparse product (covariances, loads, a back-substitution) or one block
-        # of cells at most, and a piece's pairs' inner products besides a CG step's
-        # own (five at most, on the trust region's boundary).
+        # of cells at most, and a piece's pairs' inner products (three per pair an
+        # update takes in) besides a CG step's own (six at most: its curvature, the
+        # region test, the step to the boundary and the model's value).
         assert kinds.count("sparse") + kinds.count("cells") <= 1, (names[-1], work)
         assert all(width <= cells for kind, width in work if kind == "cells")
-        assert kinds.count("inner") <= pairs + 5, (names[-1], kinds.count("inner"))
+        assert kinds.count("inner") <= 3 * pairs + 6, (names[-1], kinds.count("inner"))
         work.clear()
 
     cell_count = deformer._solver.terms.active.size

@@ -45,6 +45,7 @@ from ..arap_energy import ArapTerms, rest_stable_weights
 from ..inner import inner
 from ..laplacian import laplacian_from_edges
 from ..lbfgs import Lbfgs
+from ..pieces import finished, named
 from ..rotations import closest_rotations, rotation_from_vector, to_components, vector_from_rotation
 from ..scatter import scatter_sum
 from ..systems import build_system
@@ -109,28 +110,16 @@ class ArapSolver:
 
     def deform(self, targets, warm_start=True, interactive=False):
         """The converged displacement, or with `interactive` INTERACTIVE_ITERATIONS'."""
-        options, stats = self.problem.options, self.stats
+        stats = self.stats
         state = self._start(targets, warm_start)
         if interactive:
-            displacement, rotations, history = self._lbfgs(state, INTERACTIVE_ITERATIONS)
+            displacement, rotations, history = finished(self._lbfgs(state, INTERACTIVE_ITERATIONS))
             stats.iterations = len(history) - 1
             stats.result, stats.converged, stats.last_step = "interactive", False, 0.0
             self.previous = (displacement, rotations)
             stats.energy_history, stats.energy = history, history[-1]
             return displacement
-        # Far from the minimum Newton's quadratic model is poor (the rotations turn
-        # within a step) and its trust region admits short steps only, where a
-        # local/global iteration, a single back-substitution, still lowers the
-        # energy by a good fraction: L-BFGS runs until it gains less than
-        # _NEWTON_FROM of the energy per iteration, Newton from there.
-        displacement, rotations, descent = self._lbfgs(
-            state, _DESCENT_ITERATIONS, stall=_NEWTON_FROM
-        )
-        state = (targets, displacement, rotations, descent[-1], None)
-        result = arap_newton.finished(
-            self._newton(state, options.tolerance, options.max_iterations, self.hessian)
-        )
-        result.history[:1] = descent
+        result = finished(self._converging(state, self.hessian))
         return self._keep(result, "converged")
 
     def refinement(self, targets):
@@ -142,13 +131,12 @@ class ArapSolver:
         a Hessian of its own, so a deform between two pieces leaves it intact;
         the warm start it began from is not changed until it finishes.
         """
-        options = self.problem.options
         state = self._start(targets, warm_start=True)
         yield "start"
         hessian = arap_newton.ReducedHessian(
             self.terms, self.system.matrix, self.problem.unknown, len(self.problem.rest)
         )
-        result = yield from self._newton(state, options.tolerance, options.max_iterations, hessian)
+        result = yield from self._converging(state, hessian)
         return self._keep(result, "refined")
 
     def _keep(self, result, name):
@@ -200,8 +188,13 @@ class ArapSolver:
 
     def _local_step(self, targets, displacement, previous, step_tolerance=None):
         """E(V′) = min_R E(V′, R) at the displacement d, and its rotations."""
+        return finished(self._local_step_pieces(targets, displacement, previous, step_tolerance))
+
+    def _local_step_pieces(self, targets, displacement, previous, step_tolerance=None):
+        """``_local_step`` in pieces (``ArapTerms.local_step_pieces``'s): a generator."""
         positions = self._positions(targets, displacement)
-        rotations, energy = self.terms.local_step(positions, previous, step_tolerance)
+        pieces = self.terms.local_step_pieces(positions, previous, step_tolerance)
+        rotations, energy = yield from pieces
         return rotations, energy + self._soft_penalty_energy(positions, targets)
 
     def _gradient(self, targets, displacement, loads):
@@ -213,7 +206,9 @@ class ArapSolver:
     def _lbfgs(self, state, iterations, memory=None, stall=0.0):
         """`iterations` L-BFGS-accelerated local/global iterations from `state` (``_start``).
 
-        Returns the displacement, its rotations and the energy history. Stops
+        A generator of pieces (pieces.py: the loads, the gradient, the
+        direction's loops and back-substitution, each trial's local step)
+        returning the displacement, its rotations and the energy history. Stops
         early when no descent is left but rounding, or after an iteration that
         lowered the energy by less than `stall` of it.
         """
@@ -229,12 +224,14 @@ class ArapSolver:
         while len(history) <= iterations and abs(history[-1]) > floor:
             if loads is None:
                 loads = terms.loads(rotations)
+                yield "loads"
             previous_gradient = gradient
             gradient = self._gradient(targets, displacement, loads)
             loads = None
+            yield "gradient"
             if step is not None:
                 lbfgs.update(step, gradient - previous_gradient)
-            direction = lbfgs.direction(gradient)
+            direction = -(yield from named("direction", lbfgs.product_pieces(gradient)))
             slope = 2.0 * inner(gradient, direction)
             # Backtracking to Armijo's sufficient decrease. The unaccelerated step
             # (length 1 without history) always passes it, so only an accelerated
@@ -242,9 +239,8 @@ class ArapSolver:
             length = 1.0
             while True:
                 candidate = displacement + length * direction
-                candidate_rotations, candidate_energy = self._local_step(
-                    targets, candidate, rotations
-                )
+                trial = self._local_step_pieces(targets, candidate, rotations)
+                candidate_rotations, candidate_energy = yield from named("local step", trial)
                 sufficient = candidate_energy <= energy + _ARMIJO * length * slope
                 if sufficient or length <= _SHORTEST_STEP:
                     break
@@ -259,6 +255,27 @@ class ArapSolver:
                 break
         return displacement, rotations, history
 
+    def _converging(self, state, hessian, step_tolerance=None):
+        """The converged solve from `state`, a generator of pieces returning a ``NewtonResult``.
+
+        Far from the minimum Newton's quadratic model is poor (the rotations turn
+        within a step) and its trust region admits short steps only, where a
+        local/global iteration, one back-substitution, still lowers the energy
+        by a good fraction: L-BFGS runs until it gains less than _NEWTON_FROM
+        of the energy in an iteration, then Newton–CG, linearized in `hessian`,
+        to `step_tolerance` (None: ``options.tolerance``).
+        """
+        options = self.problem.options
+        if step_tolerance is None:
+            step_tolerance = options.tolerance
+        descent = self._lbfgs(state, _DESCENT_ITERATIONS, stall=_NEWTON_FROM)
+        displacement, rotations, history = yield from named("descent", descent)
+        state = (state[0], displacement, rotations, history[-1], None)
+        newton = self._newton(state, step_tolerance, options.max_iterations, hessian)
+        result = yield from newton
+        result.history[:1] = history
+        return result
+
     def _newton(self, state, step_tolerance, max_iterations, hessian):
         """Newton–CG (arap_newton.py) from `state` to the step tolerance, linearized in
         `hessian` (a ``ReducedHessian``): a generator of pieces returning a ``NewtonResult``."""
@@ -272,12 +289,8 @@ class ArapSolver:
 
         def energy_at(displacement, rotations):
             # Newton's steps are long: the rotations are refined to rounding, so that
-            # the energy the line search compares is the eliminated one. In pieces
-            # (``_local_step``'s), as a refinement runs them.
-            positions = self._positions(targets, displacement)
-            pieces = terms.local_step_pieces(positions, rotations, _EXACT_ROTATIONS)
-            rotations, energy = yield from pieces
-            return rotations, energy + self._soft_penalty_energy(positions, targets)
+            # the energy the line search compares is the eliminated one.
+            return self._local_step_pieces(targets, displacement, rotations, _EXACT_ROTATIONS)
 
         return arap_newton.converging(
             hessian,
