@@ -68,8 +68,11 @@ _GROW_ABOVE, _GROW = 0.75, 2.0
 # A rejected step this short (relative to the displacement, in the Q norm) is rounding.
 _ROUNDING = 1e-12
 _MAX_CG_ITERATIONS = 100
-# Curvature pairs of one CG run kept to precondition the next.
-_PAIRS = 40
+# Curvature pairs of one CG run kept to precondition the next. More buy no
+# fewer CG iterations (tube-20k, tube-100k, the armadillo: 113, 334 and 147
+# with 10 pairs against 113, 336 and 144 with 40) and cost a quarter of a
+# back-substitution each per CG iteration at 100k, in the preconditioner's loops.
+_PAIRS = 10
 # The pieces' sizes (pieces.py), so that none takes more than a few ms at 10⁵
 # vertices (bench/refinement.py): cells per block of a linearization or a
 # Hessian product (the preconditioner's loops: lbfgs.PAIRS_PER_PIECE).
