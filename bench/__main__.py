@@ -22,6 +22,8 @@ def options_from(arguments=None):
     parser.add_argument("--sizes", type=int, nargs="+", help="tube vertex counts")
     parser.add_argument("--large", action="store_true",
                         help=f"also a {LARGE_SIZE:,}-vertex tube")  # fmt: skip
+    parser.add_argument("--large-size", type=int, default=LARGE_SIZE,
+                        help="the large tier's vertex count")  # fmt: skip
     parser.add_argument("--repeats", type=int, help="samples per phase (median taken)")
     parser.add_argument("--bind-repeats", type=int, help="samples of binds/precomputations")
     parser.add_argument("--fast-repeats", type=int,
@@ -57,6 +59,7 @@ def options_from(arguments=None):
         phases=tuple(args.phases) if args.phases else None,
         compare_backend=args.compare_backend,
         large=args.large,
+        large_size=args.large_size,
     )
     for name in ("repeats", "bind_repeats", "fast_repeats"):
         if getattr(options, name) < 1:

@@ -64,8 +64,12 @@ class Libigl:
     def close(self):
         pass
 
-    def facts(self):
-        """Constraint miss of the last iteration, relative to the case's scale."""
+    def facts(self, converged=True):
+        """Constraint miss of the last iteration, relative to the case's scale.
+
+        `converged` is the systems' common signature (``Project.facts``); nothing
+        here needs a converged solve.
+        """
         if self.result is None:
             return {}
         miss = np.linalg.norm(self.result[self.b] - self.bc, axis=1).max()

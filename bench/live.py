@@ -173,13 +173,15 @@ class LiveUpdate:
         """That an update puts `expected` (the engine's (n, 3) solution) in the mesh.
 
         For ``arap``, whose drag update is interactive, `expected` is the converged
-        shape, and the comparison is its distance from it (``from_converged``).
+        shape, and the comparison is its distance from it (``from_converged``);
+        None leaves the comparison out.
         """
         self.reset()
         self.move()
         compared = self._compare(expected)
         if self.method == "arap":
-            compared["from_converged"] = compared.pop("mesh_vs_engine")
+            if "mesh_vs_engine" in compared:
+                compared["from_converged"] = compared.pop("mesh_vs_engine")
             compared["result"] = self._binding().deformer.stats.result
         return {"mode": self.mode, **compared}
 
@@ -188,11 +190,13 @@ class LiveUpdate:
         case = self.case
         handle_miss = np.linalg.norm(positions[case.handle] - case.targets, axis=1).max()
         fixed_miss = np.linalg.norm(positions[case.fixed] - case.vertices[case.fixed], axis=1).max()
-        return {
+        compared = {
             "largest_displacement": float(
                 np.linalg.norm(positions - case.vertices, axis=1).max() / case.scale
             ),
             "constraint_miss": float(max(handle_miss, fixed_miss) / case.scale),
-            # The mesh stores float32: agreement with the engine is to single precision.
-            "mesh_vs_engine": float(np.abs(positions - expected).max() / case.scale),
         }
+        if expected is not None:
+            # The mesh stores float32: agreement with the engine is to single precision.
+            compared["mesh_vs_engine"] = float(np.abs(positions - expected).max() / case.scale)
+        return compared

@@ -83,8 +83,12 @@ class BlenderModifier:
     def close(self):
         pass
 
-    def facts(self):
-        """Whether it bound and deformed, and how far the handle and anchors miss."""
+    def facts(self, converged=True):
+        """Whether it bound and deformed, and how far the handle and anchors miss.
+
+        `converged` is the systems' common signature (``Project.facts``); nothing
+        here needs a converged solve.
+        """
         if not self.modifier.is_bind:
             return {"bound": False}
         self.empty.matrix_world = self.motion

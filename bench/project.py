@@ -198,13 +198,19 @@ class Project:
             self.registered.unregister()
             self.registered = None
 
-    def facts(self):
-        """Per-method constraint misses, what the live updates wrote, the drags' solve counts."""
+    def facts(self, converged=True):
+        """Per-method constraint misses, what the live updates wrote, the drags' solve counts.
+
+        Without `converged` the ``arap`` update is not compared with the converged
+        shape (the large tier: a converged solve of a million vertices takes minutes).
+        """
         facts = {}
         for method, live in self.live.items():
-            if method not in self.deformers:
-                self.deformers[method] = self.deformer(method)
-            expected = self.deformers[method].deform(self.targets)
+            expected = None
+            if method != "arap" or converged:
+                if method not in self.deformers:
+                    self.deformers[method] = self.deformer(method)
+                expected = self.deformers[method].deform(self.targets)
             facts[f"update_{method}"] = live.check(expected)
             if method == DRAG_METHOD:
                 for kind in sorted(self.drags):

@@ -47,6 +47,10 @@ class Options:
     # A concrete backend measured beside "auto" as system "project@<backend>".
     compare_backend: str | None = None
     large: bool = False
+    large_size: int = LARGE_SIZE
+    # Set on the large tier's own measurement: its facts skip what needs a
+    # converged ARAP solve of the whole mesh (minutes at 1M vertices).
+    large_tier: bool = False
 
 
 def system_names(options):
@@ -151,7 +155,7 @@ def measure_case(case, options):
     for _, _, key, _, _ in plan:
         phases[key] = {"median_s": statistics.median(seconds[key]), "samples_s": seconds[key]}
         log(f"  {key}: {phases[key]['median_s']:.4f} s ({len(seconds[key])} samples)")
-    facts = {system.name: system.facts() for system in systems}
+    facts = {system.name: system.facts(converged=not options.large_tier) for system in systems}
     for system in systems:
         system.close()
     if options.memory:
@@ -225,7 +229,7 @@ def meta(options):
         "sizes": list(options.sizes),
         "phases": list(options.phases) if options.phases else "all",
         "compare_backend": options.compare_backend,
-        "large": LARGE_SIZE if options.large else None,
+        "large": options.large_size if options.large else None,
     }
 
 
@@ -238,9 +242,9 @@ def run(options):
         log(f"{case.name} ({len(case.vertices)} vertices)")
         result["cases"].append(measure_case(case, options))
     if options.large:
-        case = meshes.tube(LARGE_SIZE)
+        case = meshes.tube(options.large_size)
         log(f"{case.name} ({len(case.vertices)} vertices), the large tier")
-        tier = dataclasses.replace(options, phases=LARGE_PHASES, memory=False)
+        tier = dataclasses.replace(options, phases=LARGE_PHASES, memory=False, large_tier=True)
         result["large"] = measure_case(case, tier)
     paths = {
         case["facts"]["project"]["update_naive"]["mode"]

@@ -18,6 +18,7 @@ from tests.subprocesses import run_python
 
 pytestmark = [pytest.mark.blender, pytest.mark.slow]  # one quick benchmark run: ~50 s
 SIZES = (300, 600)
+LARGE_SIZE = 900  # the large tier's path on a tiny tube
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 PROJECT_PHASES = {
     "bind_naive", "bind_lse", "bind_arap", "update_naive", "update_lse", "update_arap",
@@ -37,8 +38,9 @@ PHASES = (
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench") / "bench.json"
     done = run_python(
-        "-m", "bench", "--quick", "--sizes", *SIZES, "--out", out, cwd=ROOT, timeout=900
-    )
+        "-m", "bench", "--quick", "--sizes", *SIZES, "--large", "--large-size", LARGE_SIZE,
+        "--out", out, cwd=ROOT, timeout=900,
+    )  # fmt: skip
     assert done.returncode == 0, done.stderr
     return json.loads(out.read_text()), done.stdout, out
 
@@ -197,6 +199,21 @@ def test_a_focused_run_measures_the_chosen_phases_beside_a_backend(tmp_path):
         key = report.ratio_key(f"project.{phase}", f"project@cholmod.{phase}")
         assert case["ratios"][key] == pytest.approx(statistics.median(quotients), rel=1e-12)
     assert "auto ÷ cholmod" in done.stdout
+
+
+def test_the_large_tier_measures_its_phases_and_judges_its_targets(run):
+    result, _, _ = run
+    large = result["large"]
+    assert result["meta"]["large"] == LARGE_SIZE and large["kind"] == "tube"
+    assert set(large["phases"]) == set(bench_run.LARGE_PHASES)
+    assert all("peak_mb" not in entry for entry in large["phases"].values())
+    drag = large["facts"]["project"]["update_arap"]
+    # The drag's shape, not compared with a converged solve of the whole mesh there.
+    assert drag["result"] == "interactive" and "from_converged" not in drag
+    assert drag["constraint_miss"] < 1e-5
+    by_name = {target["target"]: target for target in result["targets"]}
+    for name, phase, _ in report.LARGE_TARGETS:
+        assert by_name[name]["values"] == {large["name"]: large["phases"][phase]["median_s"]}
 
 
 def test_large_tier_targets_are_its_medians_in_seconds():
