@@ -402,8 +402,10 @@ def solve_live(obj, depsgraph=None, force=False, warm_start=None, interactive=Fa
     identity = np.eye(4)
     size = mesh_size(obj)
     if all(matrices_close(delta, identity, size) for delta in deltas):
-        # Every handle at its bind pose: the rest shape is the exact minimizer.
+        # Every handle at its bind pose: the rest shape is the exact minimizer, and
+        # the next drag starts from it, not from where the last one left the engine.
         positions = binding.deformer.rest
+        binding.deformer.forget_warm_start()
         binding.shown_warm = False
     else:
         try:

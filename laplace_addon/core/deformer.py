@@ -469,6 +469,17 @@ class LaplacianDeformer:
         self.stats.max_residual = self.residual(positions, targets)
         return positions
 
+    def forget_warm_start(self):
+        """Start the next deform cold, as a deform with every handle at rest does.
+
+        For a caller that shows the rest shape without a deform (the Blender
+        layer, for Empties back at their bind pose within its tolerance), so that
+        the next deform does not start from a shape that is no longer shown.
+        """
+        self._refinable = None
+        if self._solver is not None:
+            self._solver.reset()
+
     def refinement(self):
         """The converged shape of the last deform, continued from its interactive shape.
 

@@ -228,3 +228,20 @@ def test_reset_apply_or_unbind_of_a_refined_shape_clears_its_converged_note(
     getattr(laplace_addon, operation)(obj)
     assert refinement.label(obj) == ""
     assert refinement.CONVERGED not in labels(draw_panel())
+
+
+def test_a_drag_from_the_bind_pose_starts_from_the_rest_shape_not_the_last_drag(
+    bound_strip, interactive, clock
+):
+    obj, empty = bound_strip
+    rest_location, rest_rotation = empty.location.copy(), empty.rotation_euler.copy()
+    drag(empty, 1.0)
+    first = positions(obj)
+    drag(empty, -0.4)  # elsewhere: the engine's warm start is now this shape
+    empty.location, empty.rotation_euler = rest_location, rest_rotation
+    bpy.context.view_layer.update()  # back at the bind pose: the rest shape is shown
+    np.testing.assert_allclose(positions(obj), lifecycle.current_binding(obj).deformer.rest)
+    drag(empty, 1.0)
+    # The same interactive shape as the first drag from the rest shape, not one
+    # continued from the shape the engine held before the return.
+    np.testing.assert_array_equal(positions(obj), first)

@@ -298,3 +298,18 @@ def test_arap_turns_or_mirrors_a_symmetric_planar_handle_exactly(motion):
     assert np.isfinite(moved).all() and np.isfinite(deformer.stats.energy)
     assert deformer.stats.max_residual <= 1e-12
     assert deformer.stats.energy_history[-1] <= deformer.stats.energy_history[0]
+
+
+def test_forget_warm_start_makes_the_next_deform_cold(small_tube):
+    vertices, faces, anchors, handles = small_tube
+    targets = twisted_targets(vertices, handles, degrees=90)
+    deformer = LaplacianDeformer(vertices, faces, anchors, handles, method="arap")
+    deformer.deform(twisted_targets(vertices, handles, degrees=40), interactive=True)
+    warm = deformer.deform(targets, interactive=True)
+    deformer.forget_warm_start()
+    forgotten = deformer.deform(targets, interactive=True)
+    cold = LaplacianDeformer(vertices, faces, anchors, handles, method="arap").deform(
+        targets, warm_start=False, interactive=True
+    )
+    np.testing.assert_array_equal(forgotten, cold)
+    assert np.abs(warm - cold).max() > 1e-6 * diagonal(vertices)
