@@ -35,6 +35,9 @@ from . import scene
 
 HANDLER_PATH = "depsgraph handler (bpy.ops.laplace.bind, Empty moved, view_layer.update)"
 DRAG_MOVES = 5
+# ``arap``'s timed update is one step of a drag this many steps long: its last,
+# from the shape the one before it left (a drag's steps are small and warm).
+ARAP_DRAG_STEPS = 24
 
 
 @contextlib.contextmanager
@@ -129,13 +132,21 @@ class LiveUpdate:
                 raise RuntimeError(f"bpy.ops.laplace.bind did not finish for {method}")
 
     def reset(self):
-        """Empty back at rest and the mesh with it (untimed)."""
+        """Empty back at rest and the mesh with it (untimed); for ``arap``, then at the
+        drag's last pose but one, solved as the drag solves it."""
         self.empty.matrix_world = self.rest_matrix
         bpy.context.view_layer.update()
         bpy.context.view_layer.update()
+        if self.method == "arap":
+            with dragged_in_a_window():
+                self.empty.matrix_world = self.rest_matrix.lerp(
+                    self.motion, (ARAP_DRAG_STEPS - 1) / ARAP_DRAG_STEPS
+                )
+                bpy.context.view_layer.update()
+                bpy.context.view_layer.update()
 
     def move(self):
-        """The timed update; see the module docstring. ``arap``'s is a window's drag update."""
+        """The timed update; see the module docstring. ``arap``'s is a window's drag step."""
         with dragged_in_a_window() if self.method == "arap" else contextlib.nullcontext():
             self.empty.matrix_world = self.motion
             bpy.context.view_layer.update()
