@@ -154,10 +154,11 @@ def targets(cases, convergence, converged_solve=(), large_tier=None):
         missing = f"no case with ≥ {TARGET_MIN_VERTICES} vertices"
         result.append(_target(name, limit, values, missing))
     for method in ("lse", "arap"):
+        phase = f"project.bind_{method}"
         values = {
-            case["name"]: case["phases"][f"project.bind_{method}"]["peak_mb"]
+            case["name"]: case["phases"][phase]["peak_mb"]
             for case in cases
-            if case["kind"] == "scan" and "peak_mb" in case["phases"][f"project.bind_{method}"]
+            if case["kind"] == "scan" and "peak_mb" in case["phases"].get(phase, {})
         }
         result.append(
             _target(

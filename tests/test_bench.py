@@ -235,3 +235,10 @@ def test_large_tier_targets_are_its_medians_in_seconds():
     assert update["values"] == {"tube-1000k": 0.2} and update["met"] is False
     without = {t["target"]: t for t in report.targets([], {}, ())}
     assert without["large tier: arap bind ≤ 60 s"]["met"] is None
+
+
+def test_targets_of_a_focused_run_without_the_bind_phases_of_a_scan():
+    scan = {"name": "igea", "kind": "scan", "vertices": 134_345, "ratios": {}, "phases": {}}
+    by_name = {t["target"]: t for t in report.targets([scan], {}, ())}
+    memory = by_name["peak memory, arap bind of the scan ≤ 2 GB (MiB)"]
+    assert memory["values"] == {} and memory["met"] is None
