@@ -4,9 +4,10 @@ A drag shows ``arap``'s interactive shape (``lifecycle.solve_live(...,
 interactive=True)``). Once the handles have been still for ``SETTLE_SECONDS``,
 a persistent ``bpy.app.timers`` callback (``refine_pending``) continues the
 converged solve from that shape (``core.refinement``: the engine's
-Newton–CG, resumable between pieces of bounded cost), running pieces until
-``SLICE_SECONDS`` have passed and then returning to Blender's main loop, so no
-call blocks it for more than a slice plus one piece. When the solve has
+converged solve, resumable between pieces of bounded cost), running pieces
+while the next is expected to end within ``SLICE_SECONDS`` and then returning
+to Blender's main loop, so a call blocks it for a slice, overrun only by a
+piece that takes longer than the ones like it before. When the solve has
 converged the shape is written; the panel says "Refining…" meanwhile and
 "Converged" after (``label``).
 
@@ -95,8 +96,8 @@ def refining_names():
 def refine_pending():
     """The timer: one slice of refinement over the objects whose handles settled.
 
-    Runs pieces of each refinement in turn until ``SLICE_SECONDS`` have passed
-    since the call; writes each that converged. Returns the interval to the
+    Runs pieces of each refinement in turn within ``SLICE_SECONDS`` of the call
+    (``Refinement.run``); writes each that converged. Returns the interval to the
     next call, or None (the timer ends) when none is left.
     """
     clock = perf_counter  # the module's, read at each call, so that another can stand in
