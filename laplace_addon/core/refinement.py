@@ -35,6 +35,10 @@ import numpy as np
 # expected to be as long as the longest of: a few, so that one stretched by
 # another process is soon forgotten.
 RECENT_PIECES = 8
+# The next piece is budgeted at this multiple of that expectation: a piece of
+# the same kind varies with the machine's load (at 100k vertices a slice
+# overran 1/30 s in 127 of 1934 slices budgeted at 1×, in 15 of 2576 at 1.5×).
+EXPECTED_MARGIN = 1.5
 
 
 class Refinement:
@@ -97,12 +101,13 @@ class Refinement:
     def run(self, budget_seconds, clock=time.perf_counter):
         """Run pieces while the next is expected to end within `budget_seconds` of `clock`.
 
-        True once finished. The next piece is expected to last (on `clock`) as
-        long as the longest of the last ``RECENT_PIECES`` that followed a piece
-        of the last one's name, or as the longest so far after a name not seen
-        before; a slice lasts at most the budget plus what a piece exceeds
-        that, and never more than the budget plus one piece. At least one piece
-        runs, so a slice always progresses.
+        True once finished. The next piece is expected to last (on `clock`)
+        ``EXPECTED_MARGIN`` times as long as the longest of the last
+        ``RECENT_PIECES`` that followed a piece of the last one's name, or as
+        the longest so far after a name not seen before; a slice lasts at most
+        the budget plus what a piece exceeds that, and never more than the
+        budget plus one piece. At least one piece runs, so a slice always
+        progresses.
         """
         start = clock()
         while True:
@@ -115,6 +120,6 @@ class Refinement:
             if finished:
                 return True
             following = self._following.get(self.last_piece)
-            expected = max(following) if following else self._longest
+            expected = EXPECTED_MARGIN * (max(following) if following else self._longest)
             if after - start + expected > budget_seconds:
                 return False

@@ -15,7 +15,7 @@ from mathutils import Euler
 
 import laplace_addon
 from laplace_addon.blender import lifecycle, mesh_io, refinement, scheduler
-from laplace_addon.core.refinement import Refinement
+from laplace_addon.core.refinement import EXPECTED_MARGIN, Refinement
 
 from .test_blender_panel import draw_panel, labels
 
@@ -166,7 +166,9 @@ def test_no_slice_exceeds_its_budget_when_its_pieces_are_alike(
             break
     assert len(slices) > 1
     assert max(slices) <= refinement.SLICE_SECONDS
-    assert all(length > refinement.SLICE_SECONDS - piece for length in slices[:-1])
+    # A slice ends only when one more piece, budgeted with the margin, might not fit.
+    margin = EXPECTED_MARGIN * piece
+    assert all(length > refinement.SLICE_SECONDS - margin for length in slices[:-1])
     assert stats(obj).result == "refined"
 
 

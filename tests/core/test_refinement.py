@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from laplace_addon.core import LaplacianDeformer, arap_newton, lbfgs, rotations
+from laplace_addon.core import refinement as core_refinement
 from laplace_addon.core.arap_energy import ArapTerms
 from tests.meshes import diagonal, twisted_targets
 
@@ -147,7 +148,7 @@ def test_a_slice_ends_before_a_piece_that_would_overrun_its_budget(small_tube, m
     budget = 1.0 / 30.0
     slices = sliced(refinement, FakeClock(), lambda: 0.007, budget, monkeypatch)
     assert len(slices) > 2
-    # Pieces of 7 ms: four fit in 33 ms, a fifth would end at 35 ms.
+    # Pieces of 7 ms: four fit in 33 ms, a fifth would end at 35 ms (38.5 as budgeted).
     assert all(length <= budget for length, _ in slices)
     assert all(pieces == 4 for _, pieces in slices[:-1])
     cold = deformer.deform(targets, warm_start=False)
@@ -168,8 +169,10 @@ def test_a_slice_exceeds_its_budget_by_at_most_one_piece(small_tube, monkeypatch
     assert len(slices) > 2
     assert all(length <= budget + longest for length, _ in slices)
     assert all(pieces >= 1 for _, pieces in slices)  # every slice progresses
-    # A slice ends only when another piece as long as a recent one might not fit.
-    assert all(length > budget - longest for length, _ in slices[:-1])
+    # A slice ends only when another piece as long as a recent one, with the
+    # margin, might not fit.
+    margin = core_refinement.EXPECTED_MARGIN
+    assert all(length > budget - margin * longest for length, _ in slices[:-1])
     cold = deformer.deform(targets, warm_start=False)
     assert np.abs(refinement.positions - cold).max() <= 10 * TOLERANCE * diagonal(small_tube[0])
 
