@@ -52,10 +52,6 @@ import numpy as np
 
 from . import lbfgs
 from .inner import inner
-from .lbfgs import Lbfgs
-
-# ``finished`` is the solvers' way to run ``converging`` at once (a converged deform).
-from .pieces import finished as finished
 from .pieces import named
 
 # The trust region [Nocedal and Wright 2006, Algorithm 4.1]: a step is kept when
@@ -70,8 +66,9 @@ _ROUNDING = 1e-12
 _MAX_CG_ITERATIONS = 100
 # Curvature pairs of one CG run kept to precondition the next. More buy no
 # fewer CG iterations (tube-20k, tube-100k, the armadillo: 113, 334 and 147
-# with 10 pairs against 113, 336 and 144 with 40) and cost a quarter of a
-# back-substitution each per CG iteration at 100k, in the preconditioner's loops.
+# with 10 pairs against 113, 336 and 144 with 40), and each costs the
+# preconditioner's loops ~1.6 ms per CG iteration at 100k (40: 65 ms, nearly
+# four back-substitutions).
 _PAIRS = 10
 # The pieces' sizes (pieces.py), so that none takes more than a few ms at 10⁵
 # vertices (bench/refinement.py): cells per block of a linearization or a
@@ -353,7 +350,7 @@ def converging(
     iterations = cg_iterations = 0
     last_step, converged = np.inf, False
     gradient = None
-    preconditioner = Lbfgs(0, precondition).product_pieces
+    preconditioner = lbfgs.Lbfgs(0, precondition).product_pieces
     while iterations < max_iterations:
         if gradient is None:
             gradient = yield from named("gradient", gradient_at(displacement, rotations))
@@ -386,7 +383,7 @@ def converging(
         # The next CG runs preconditioned by Q⁻¹ updated with this run's curvature
         # pairs (d, H d) [Morales and Nocedal 2000]: they span the slow modes CG
         # had to find, so the next Newton step need not find them again.
-        update = Lbfgs(_PAIRS, precondition)
+        update = lbfgs.Lbfgs(_PAIRS, precondition)
         kept = pairs[:: max(1, len(pairs) // _PAIRS)][-_PAIRS:]
         for count, (direction, curved) in enumerate(kept, 1):
             update.update(direction, curved)

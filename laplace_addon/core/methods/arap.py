@@ -58,9 +58,11 @@ _SHORTEST_STEP = 1.0 / 64
 # cost of the solve a drag had before the converged solve existed.
 INTERACTIVE_ITERATIONS = 10
 # The converged solve's first phase: L-BFGS until an iteration lowers the energy
-# by less than this fraction of it (measured on the tube bend at 20k and the
-# armadillo's turned head: 26–33% fewer back-substitutions than Newton from the
-# start; from 3e-4 to 3e-3 alike), for at most this many iterations.
+# by less than this fraction of it, for at most this many iterations. Back-
+# substitutions (L-BFGS + Newton + CG iterations) against Newton from the start:
+# tube-20k 48 + 18 + 113 against 39 + 181, the armadillo's turned head
+# 48 + 19 + 144 against 31 + 268; tube-100k 87 + 37 + 334 against 75 + 346, no
+# fewer, where the CG iterations of the last Newton steps dominate.
 _NEWTON_FROM = 1e-3
 _DESCENT_ITERATIONS = 100
 # The rotations' Newton step tolerance (rad) of the converged solve's local steps.
