@@ -35,8 +35,9 @@ from . import scene
 
 HANDLER_PATH = "depsgraph handler (bpy.ops.laplace.bind, Empty moved, view_layer.update)"
 DRAG_MOVES = 5
-# ``arap``'s timed update is one step of a drag this many steps long: its last,
-# from the shape the one before it left (a drag's steps are small and warm).
+# ``arap``'s timed update is one step of a drag this many steps long, its last,
+# warm from the interactive shape solved (cold) at the pose before it: a drag's
+# steps are small and warm.
 ARAP_DRAG_STEPS = 24
 
 

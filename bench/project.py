@@ -6,8 +6,8 @@
 - ``update_naive`` / ``update_lse`` / ``update_arap``: one handle update end to end
   through Blender (``live.py``): the Empty moved → the extension's handler →
   solve → positions in the mesh, evaluated; ``arap``'s as a drag in a window
-  solves it: the last step of a drag of ``live.ARAP_DRAG_STEPS``, warm from
-  the shape the step before left (the interactive iterations).
+  solves it: a drag's step of 1/``live.ARAP_DRAG_STEPS`` of the motion, its
+  last, warm from the interactive shape solved (cold) at the pose before it.
 - ``drag_synchronous`` / ``drag_coalesced``: ``live.DRAG_MOVES`` rapid Empty
   moves of a ``naive`` object, an update after each (``live.py``): solved at
   every update, or coalesced as interactive Blender does for solves slower than
