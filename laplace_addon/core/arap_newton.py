@@ -24,8 +24,9 @@ Each iteration solves H p = −g by conjugate gradients preconditioned with the
 factored Q (the global step's matrix: its first iterate is exactly the
 local/global step), truncated after Steihaug [1983]: it stops on negative
 curvature (returning what it has, or the preconditioned gradient if that was
-the first direction) or once the residual has fallen by the forcing term
-η = min(½, √(‖g‖/‖g₀‖)) [Eisenstat and Walker 1996]. Local/global ARAP, even
+the first direction) or once the residual has fallen by the constant forcing
+term η = _FORCING (a linearly convergent inexact Newton method [Dembo,
+Eisenstat and Steihaug 1982]; _FORCING says why not a superlinear choice). Local/global ARAP, even
 with L-BFGS, needs ~κ iterations on the slow modes (a long part bending, a free
 limb swinging), where the Hessian of E(·, R) with R frozen (2Q) is far stiffer
 than the true one; CG needs ~√κ. Then a backtracking line search to Armijo's
@@ -41,9 +42,10 @@ start from, and an ``energy(displacement, rotations)`` that returns the local
 step's rotations and the full energy at a displacement.
 
 References: T. Steihaug, "The conjugate gradient method and trust regions in
-large scale optimization", SIAM J. Numer. Anal. 20 (1983); S. C. Eisenstat and
-H. F. Walker, "Choosing the forcing terms in an inexact Newton method", SIAM J.
-Sci. Comput. 17 (1996).
+large scale optimization", SIAM J. Numer. Anal. 20 (1983); R. S. Dembo, S. C.
+Eisenstat and T. Steihaug, "Inexact Newton methods", SIAM J. Numer. Anal. 19
+(1982); S. C. Eisenstat and H. F. Walker, "Choosing the forcing terms in an
+inexact Newton method", SIAM J. Sci. Comput. 17 (1996).
 """
 
 import dataclasses
@@ -64,6 +66,22 @@ _GROW_ABOVE, _GROW = 0.75, 2.0
 # A rejected step this short (relative to the displacement, in the Q norm) is rounding.
 _ROUNDING = 1e-12
 _MAX_CG_ITERATIONS = 100
+# The relative residual at which an inner CG solve stops. Eisenstat and Walker's
+# η = min(½, √(‖g‖/‖g₀‖)) tightens as the gradient falls, and here spends half
+# of all CG iterations on the last three or four Newton steps (η down to 0.01,
+# 40–50 CG iterations each at 10⁵ vertices) while the slow modes' error is still
+# far above the step tolerance. A constant η converges linearly in the outer
+# iteration, at a rate near η, and each inner solve stays short. Measured (the
+# converged solve of bench/arap_convergence.py, one run each on 2 shared cores;
+# seconds, and the distance from the 1000-iteration reference over the diagonal,
+# at the same step tolerance 1e-5), Eisenstat–Walker against η = 0.2 · 0.3 · 0.4:
+#     tube-20k    3.01 s, 2.3e-6   ·  2.45, 7.2e-6  ·  2.47, 7.3e-6  ·  2.43, 5.1e-6
+#     tube-50k   12.04 s, 3.5e-6   · 11.07, 3.7e-6  · 11.45, 2.5e-6  ·  8.40, 1.6e-5
+#     tube-100k  34.0 s,  5.3e-6   · 31.07, 5.2e-6  · 26.37, 7.2e-6  · 27.36, 6.0e-6
+#     armadillo   8.48 s, 3.2e-6   ·  5.70, 3.7e-6  ·  6.04, 2.9e-6  ·  6.58, 2.2e-6
+# (η = 0.5: tube-100k 20.5 s but 9.9e-5 from the reference; its loose steps
+# meet the step tolerance before the slow modes have.)
+_FORCING = 0.3
 # Curvature pairs of one CG run kept to precondition the next. More buy no
 # fewer CG iterations (tube-20k, tube-100k, the armadillo: 113, 334 and 147
 # with 10 pairs against 113, 336 and 144 with 40), and each costs the
@@ -346,7 +364,7 @@ def converging(
     cancels it.
     """
     history = [energy]
-    first_norm = radius = None
+    radius = None
     iterations = cg_iterations = 0
     last_step, converged = np.inf, False
     gradient = None
@@ -361,20 +379,18 @@ def converging(
         if norm == 0.0:
             last_step, converged = 0.0, True
             break
-        first_norm = first_norm or norm
         if radius is None:
             # The local/global step's length in the Q norm, √(gᵀQ⁻¹g): where the
             # first trust region begins.
             preconditioned = yield from named("preconditioner", preconditioner(gradient))
             radius = np.sqrt(inner(gradient, preconditioned))
-        forcing = min(0.5, np.sqrt(norm / first_norm))
         pairs = []
         cg = steihaug_cg_pieces(
             hessian.apply_pieces,
             preconditioner,
             gradient,
             radius,
-            forcing,
+            _FORCING,
             max_cg_iterations,
             pairs,
         )
