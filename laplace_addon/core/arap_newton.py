@@ -2,16 +2,19 @@
 
     E(V′) = min_R E(V′, R),   E(V′, R) = Σ_i Σ_j w_ij ‖e′_ij − R_i e_ij‖²   [Sorkine and Alexa 2007]
 
-(arap_energy.py). With the loads q(R) of the local step's rotations, half the
-gradient in the unknowns' displacement d is (envelope theorem)
+(arap_energy.py). With the loads q(R) of the local step's rotations, a quarter
+of the gradient in the unknowns' displacement d is (envelope theorem)
 
     g = Q d − (load of the handles) − ½ q_u(R) + (L V)_u       (systems.py: ``residual``)
 
-and half the Hessian applied to a direction δ (u, 3) is
+and a quarter of the Hessian applied to a direction δ (u, 3) is
 
     H δ = Q δ − ½ q_u(dR),   dR_i = R_i [ω_i]×,   ω_i = H_i⁻¹ vee(R_iᵀ dA_i − dA_iᵀ R_i),
 
-where dA = A(δ) (the covariances are linear in the positions) and
+(a quarter: E sums every edge twice, once in each end's cell, so its part for
+fixed rotations is 2 V′ᵀLV′ + …, whose gradient is 4 (L V′ − b); Q is L on the
+unknowns, with the soft penalty if any), where dA = A(δ) (the covariances are
+linear in the positions) and
 H_i = tr(B_i) I − (B_i + B_iᵀ)/2, B_i = R_iᵀ A_i: differentiating the local
 step's optimality condition, R_iᵀ A_i symmetric, along R_i ← R_i exp([ω_i]×)
 (rotations.py builds the same H_i for its own Newton step). A cell whose H_i
@@ -121,7 +124,7 @@ class NewtonResult:
 
 
 class ReducedHessian:
-    """Half the Hessian of E(V′) = min_R E(V′, R) in the unknowns, as a product.
+    """A quarter of the Hessian of E(V′) = min_R E(V′, R) in the unknowns, as a product.
 
     Parameters
     ----------
@@ -342,7 +345,7 @@ def converging(
     hessian : ReducedHessian
     precondition : (u, 3) → (u, 3), Q⁻¹ (the factored global step)
     gradient_at : (displacement, rotations) → generator (pieces.py) returning the
-        (u, 3) half gradient g
+        (u, 3) quarter gradient g
     energy_at : (displacement, rotations) → generator (pieces.py) returning
         (rotations, energy), the local step there in pieces (warm-started from the
         given rotations)
@@ -409,8 +412,8 @@ def converging(
         iterations += 1
         trial = energy_at(displacement + step, rotations)
         candidate_rotations, candidate_energy = yield from named("trial step", trial)
-        # E's gradient and Hessian are 2g and 2H: the model predicts 2·predicted.
-        ratio = (candidate_energy - energy) / (2.0 * predicted) if predicted < 0 else -1.0
+        # E's gradient and Hessian are 4g and 4H: the model predicts 4·predicted.
+        ratio = (candidate_energy - energy) / (4.0 * predicted) if predicted < 0 else -1.0
         if ratio < _SHRINK_BELOW:
             radius = _SHRINK * step_norm
         elif ratio > _GROW_ABOVE and not interior:

@@ -25,7 +25,7 @@ class Lbfgs:
     """L-BFGS directions [Nocedal 1980] with the factored system as initial inverse Hessian.
 
     For fixed rotations the ARAP energy is quadratic in the unknowns with
-    Hessian 2Q, so the initial direction −Q⁻¹ r (r = ½∇E) is exactly the
+    Hessian 4Q, so the initial direction −Q⁻¹ r (r = ¼∇E) is exactly the
     local/global step [Liu, Bouaziz and Kavan 2017]; the last `memory` pairs of
     steps s and gradient changes y correct it for how the rotations move with
     the positions. Pairs without positive curvature are skipped, which keeps

@@ -9,11 +9,10 @@ from laplace_addon.core.pieces import finished
 from tests.meshes import tube, twisted_targets
 
 
-@pytest.fixture(scope="module")
-def bent():
+def twisted_part_way(constraints):
     """A solver part-way through a 120° twist: rotations far from the identity."""
     vertices, faces, index = tube(rings=20, segments=12, height=6.0)
-    deformer = LaplacianDeformer(vertices, faces, index[0], index[-1])
+    deformer = LaplacianDeformer(vertices, faces, index[0], index[-1], constraints=constraints)
     solver = deformer._solver
     targets = (twisted_targets(vertices, index[-1], degrees=120) - deformer._origin) / (
         deformer._unit
@@ -22,8 +21,13 @@ def bent():
     return solver, targets, displacement
 
 
+@pytest.fixture(scope="module")
+def bent():
+    return twisted_part_way("hard")
+
+
 def exact_gradient(solver, targets, displacement):
-    """Half the gradient of E(V′) = min_R E(V′, R), rotations refined to rounding."""
+    """A quarter of the gradient of E(V′) = min_R E(V′, R), rotations refined to rounding."""
     rotations, _ = solver._local_step(targets, displacement, None, 1e-14)
     rotations, _ = solver._local_step(targets, displacement, rotations, 1e-14)
     return solver._gradient(targets, displacement, solver.terms.loads(rotations)), rotations
@@ -44,6 +48,35 @@ def test_hessian_product_matches_finite_differences_of_the_gradient(bent):
     # The rotations' part is what Newton adds to the global step's matrix: not negligible.
     frozen = solver.system.matrix @ direction
     assert np.linalg.norm(frozen - difference) >= 1e-2 * np.linalg.norm(difference)
+
+
+def exact_energy(solver, targets, displacement):
+    """E(V′) = min_R E(V′, R) (with the soft penalty), rotations refined to rounding."""
+    rotations, _ = solver._local_step(targets, displacement, None, 1e-14)
+    return solver._local_step(targets, displacement, rotations, 1e-14)[1]
+
+
+@pytest.mark.parametrize("constraints", ["hard", "soft"])
+def test_the_energy_compared_has_four_times_the_gradient_and_hessian_iterated_on(constraints):
+    # The line searches' sufficient decrease and the trust region's model (E's
+    # gradient 4g, Hessian 4H) are only right if the energy they compare is the
+    # function whose quarter gradient the iterations drive to zero: soft
+    # constraints included, whose penalty the global step weighs against ½E.
+    solver, targets, displacement = twisted_part_way(constraints)
+    gradient, rotations = exact_gradient(solver, targets, displacement)
+    finished(solver.hessian.at_pieces(solver._positions(targets, displacement), rotations))
+    direction = np.random.default_rng(2).standard_normal(displacement.shape)
+    direction /= np.linalg.norm(direction)
+    step = 1e-4
+    energies = [
+        exact_energy(solver, targets, displacement + k * step * direction) for k in (-1, 0, 1)
+    ]
+    slope = (energies[2] - energies[0]) / (2 * step)
+    curvature = (energies[2] - 2 * energies[1] + energies[0]) / step**2
+    expected_slope = 4 * np.sum(gradient * direction)
+    expected_curvature = 4 * np.sum(direction * finished(solver.hessian.apply_pieces(direction)))
+    assert abs(slope - expected_slope) <= 1e-4 * abs(expected_slope)
+    assert abs(curvature - expected_curvature) <= 1e-4 * abs(expected_curvature)
 
 
 def in_one_piece(function):

@@ -9,11 +9,12 @@ unknowns two ways:
   iterations while each still lowers the energy by a thousandth of it, then
   trust-region Newton–CG on E(V′) (arap_newton.py) until no vertex moves by
   more than ``options.tolerance`` of the bounding-box diagonal in an
-  iteration, ``options.max_iterations`` Newton iterations at most. Its last
-  steps converge quadratically, so that rule lands within a few 1e-6 of the
-  diagonal of the minimum, where a step rule on local/global iterations would
-  stop far from it (they crawl along the slow modes: a step of 1e-5 there
-  leaves errors of 1e-2);
+  iteration, ``options.max_iterations`` Newton iterations at most. Its steps
+  shrink by about the inner solves' forcing term each (arap_newton.py), so
+  that rule lands within ~1e-5 of the diagonal of the minimum (measured: 2.5e-6
+  to 1e-5 on the tubes and the armadillo), where a step rule on local/global
+  iterations would stop far from it (they crawl along the slow modes: a step
+  of 1e-5 there leaves errors of 1e-2);
 - interactive (``interactive=True``): INTERACTIVE_ITERATIONS local/global
   iterations accelerated by L-BFGS with the factor as its initial inverse
   Hessian (lbfgs.py: an unaccelerated step is exactly a local/global
@@ -200,8 +201,9 @@ class ArapSolver:
         return rotations, energy + self._soft_penalty_energy(positions, targets)
 
     def _gradient(self, targets, displacement, loads):
-        """Half the energy's gradient in d, by the envelope theorem that of E(·, R)
-        for the rotations R of `loads`: Q d − the load of the handles and of R."""
+        """A quarter of the energy's gradient in d (arap_newton.py), by the envelope
+        theorem that of E(·, R) for the rotations R of `loads`: Q d − the load of
+        the handles and of R."""
         moved = targets - self.problem.rest[self.problem.handles]
         return self.system.residual(displacement, moved, self._extra(loads))
 
@@ -234,7 +236,7 @@ class ArapSolver:
             if step is not None:
                 lbfgs.update(step, gradient - previous_gradient)
             direction = -(yield from named("direction", lbfgs.product_pieces(gradient)))
-            slope = 2.0 * inner(gradient, direction)
+            slope = 4.0 * inner(gradient, direction)  # E's gradient is 4 g
             # Backtracking to Armijo's sufficient decrease. The unaccelerated step
             # (length 1 without history) always passes it, so only an accelerated
             # direction can trip this safeguard.
@@ -332,6 +334,13 @@ class ArapSolver:
         return to_components(rotation_from_vector(vectors[self.terms.active]))
 
     def _soft_penalty_energy(self, positions, targets):
+        """The penalty in E's units: 2 w² Σ ‖gap‖².
+
+        The global step minimizes ½E + w² Σ ‖gap‖² (systems.py's soft terms beside
+        V′ᵀLV′, which is ½E's part for fixed rotations: E counts every edge twice),
+        so the energy whose gradient is 4 g, the one every line search and trust
+        region compares, carries the penalty twice.
+        """
         problem = self.problem
         if problem.options.constraints == "hard":
             return 0.0
@@ -339,4 +348,4 @@ class ArapSolver:
         gap = np.concatenate(
             [positions[anchors] - problem.rest[anchors], positions[problem.handles] - targets]
         )
-        return problem.options.soft_weight**2 * float((gap**2).sum())
+        return 2.0 * problem.options.soft_weight**2 * float((gap**2).sum())
