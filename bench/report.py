@@ -93,6 +93,8 @@ LARGE_TARGETS = (
 # Ratios that are targets but no column of the table: ARAP's drag against the naive update.
 EXTRA_PAIRS = [("project.update_arap", "project.update_naive")]
 TARGET_MIN_VERTICES = 50_000
+# ARAP's interactive shape after a drag: its energy over the converged one's (issue 12).
+INTERACTIVE_ENERGY_LIMIT = 1.5
 MEMORY_LIMIT_MB = 2048.0
 CONVERGENCE_LIMIT = 25
 
@@ -142,10 +144,11 @@ def growth(cases):
     return result
 
 
-def targets(cases, convergence, converged_solve=(), large_tier=None):
+def targets(cases, convergence, converged_solve=(), large_tier=None, *, interactive_shape=()):
     """Each target with its value per qualifying case and whether it is met.
 
     `large_tier` is the large tier's case (``--large``) or None; its targets are in seconds.
+    `interactive_shape` holds bench/interactive_shape.py's rows.
     """
     result = []
     large = [case for case in cases if case["vertices"] >= TARGET_MIN_VERTICES]
@@ -193,6 +196,15 @@ def targets(cases, convergence, converged_solve=(), large_tier=None):
             1.0,
             values,
             "no converged solve measured",
+        )
+    )
+    result.append(
+        _target(
+            "ARAP interactive shape after a drag: energy ≤ "
+            f"{INTERACTIVE_ENERGY_LIMIT:g} × converged",
+            INTERACTIVE_ENERGY_LIMIT,
+            {row["case"]: row["energy_ratio"] for row in interactive_shape},
+            "no interactive shape measured",
         )
     )
     for name, phase, limit in LARGE_TARGETS:
@@ -405,6 +417,22 @@ def converged_solve_table(result):
     return markdown_table(header, rows)
 
 
+def interactive_shape_table(result):
+    rows = [
+        [
+            row["case"],
+            f"{row['vertices']:,}",
+            str(row["steps"]),
+            _seconds(row["step_median_s"]),
+            f"{100 * row['distance']:.2f}%",
+            f"{row['energy_ratio']:.3f}",
+        ]
+        for row in result.get("interactive_shape", [])
+    ]
+    header = ["case", "vertices", "drag steps", "step (median)", "distance / diagonal", "E / E*"]
+    return markdown_table(header, rows)
+
+
 def _sampling(meta):
     counts = f"medians of {meta['repeats']} samples per phase, {meta['bind_repeats']} for binds"
     if "fast_repeats" in meta:  # absent from runs before fast phases were resampled
@@ -480,6 +508,13 @@ def render(result):
             "ARAP converged solve (target: ≤ 0.1% of the diagonal from a 1000-iteration "
             "reference in ≤ the time of 30 warm iterations):",
             converged_solve_table(result),
+        ]
+    if result.get("interactive_shape"):
+        parts += [
+            "",
+            "ARAP interactive shape after a drag, against the converged shape at its last pose"
+            f" (target: E / E* ≤ {INTERACTIVE_ENERGY_LIMIT:g}):",
+            interactive_shape_table(result),
         ]
     large = result.get("large")
     if large:

@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 
-from . import arap_convergence, convergence, meshes, report
+from . import arap_convergence, convergence, interactive_shape, meshes, report
 from .timing import memory_in_fresh_process, sample, samples
 from .worker import system_class
 
@@ -100,6 +100,22 @@ def converged_solves(options):
     for case in cases:
         log(f"converged solve: {case.name}")
         rows.append(arap_convergence.converged_solve(case))
+    return rows
+
+
+def interactive_shapes(options):
+    """ARAP's shape after a drag against the converged one (bench/interactive_shape.py).
+
+    On each tube, igea's edit with the scan, and the Botsch–Sorkine models (the
+    bar alone in a quick run).
+    """
+    chosen = cases(options)
+    models = convergence.QUICK_MODELS if options.quick else interactive_shape.BOTSCH_SORKINE
+    chosen += [case for case in map(interactive_shape.botsch_sorkine, models) if case is not None]
+    rows = []
+    for case in chosen:
+        log(f"interactive shape: {case.name}")
+        rows.append(interactive_shape.measure(case))
     return rows
 
 
@@ -263,11 +279,17 @@ def run(options):
         log("convergence")
         result["convergence"] = convergence.run(quick=options.quick)
         result["converged_solve"] = converged_solves(options)
+        result["interactive_shape"] = interactive_shapes(options)
     else:
         result["convergence"] = {"skipped": "--no-convergence"}
         result["converged_solve"] = []
+        result["interactive_shape"] = []
     result["growth"] = report.growth(result["cases"])
     result["targets"] = report.targets(
-        result["cases"], result["convergence"], result["converged_solve"], result.get("large")
+        result["cases"],
+        result["convergence"],
+        result["converged_solve"],
+        result.get("large"),
+        interactive_shape=result["interactive_shape"],
     )
     return result

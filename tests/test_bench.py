@@ -242,3 +242,42 @@ def test_targets_of_a_focused_run_without_the_bind_phases_of_a_scan():
     by_name = {t["target"]: t for t in report.targets([scan], {}, ())}
     memory = by_name["peak memory, arap bind of the scan ≤ 2 GB (MiB)"]
     assert memory["values"] == {} and memory["met"] is None
+
+
+def test_interactive_shape_rows_compare_a_drag_with_the_converged_solve(run):
+    from bench import convergence, interactive_shape
+
+    result, printed, _ = run
+    rows = result["interactive_shape"]
+    expected = [case["name"] for case in result["cases"]]
+    expected += [name for name in convergence.QUICK_MODELS if convergence.model(name) is not None]
+    assert [row["case"] for row in rows] == expected
+    for row in rows:
+        assert row["steps"] == interactive_shape.DRAG_STEPS and row["result"] == "interactive"
+        assert row["distance"] > 0.0 and row["step_median_s"] > 0.0
+        # The converged solve starts from the interactive shape and never raises its energy.
+        assert row["energy_ratio"] >= 1.0 - 1e-9
+    target = {t["target"]: t for t in result["targets"]}[
+        f"ARAP interactive shape after a drag: energy ≤ {report.INTERACTIVE_ENERGY_LIMIT:g}"
+        " × converged"
+    ]
+    assert target["values"] == {row["case"]: row["energy_ratio"] for row in rows}
+    assert "ARAP interactive shape after a drag" in printed
+
+
+def test_a_drags_poses_are_rigid_motions_of_the_handle_ending_at_the_motion():
+    from bench import interactive_shape, meshes
+
+    case = meshes.tube(400)
+    rest = case.vertices[case.handle]
+    poses = list(interactive_shape.poses(case, steps=6))
+    assert len(poses) == 6
+    np.testing.assert_allclose(poses[-1], case.targets, atol=1e-12)
+    distances = np.linalg.norm(rest[:, None] - rest[None], axis=2)
+    centers = [rest.mean(axis=0)]
+    for pose in poses:
+        np.testing.assert_allclose(np.linalg.norm(pose[:, None] - pose[None], axis=2), distances)
+        centers.append(pose.mean(axis=0))
+    # The centroid moves the same share of the way at every step.
+    steps = np.diff(centers, axis=0)
+    np.testing.assert_allclose(steps, np.broadcast_to(steps[0], steps.shape), atol=1e-12)
