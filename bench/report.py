@@ -73,14 +73,15 @@ LABELS = {
     "libigl.iteration": "libigl ARAP iteration",
 }
 
-# (name, ratio key, limit): the issue's targets, checked at 50k vertices and above.
+# (name, ratio key, limit): the issues' targets, checked at 50k vertices and above (the
+# binds': issue 14's, which replaced issue 5's 0.1 for both lse and arap).
 TARGETS = (
     ("naive update ≤ 0.05 × modifier re-evaluation", "project.update_naive / blender.update", 0.05),
     ("naive update ≤ 1.2 × raw backend solve", "project.update_naive / project.floor_naive", 1.2),
     ("lse update ≤ 0.25 × modifier re-evaluation", "project.update_lse / blender.update", 0.25),
     ("naive bind ≤ 0.1 × modifier bind", "project.bind_naive / blender.bind", 0.1),
-    ("lse bind ≤ 0.1 × modifier bind", "project.bind_lse / blender.bind", 0.1),
-    ("arap bind ≤ 0.1 × modifier bind", "project.bind_arap / blender.bind", 0.1),
+    ("lse bind ≤ 0.5 × modifier bind", "project.bind_lse / blender.bind", 0.5),
+    ("arap bind ≤ 0.05 × modifier bind", "project.bind_arap / blender.bind", 0.05),
     ("ARAP iteration ≤ 0.5 × libigl", "project.arap_iteration / libigl.iteration", 0.5),
     ("ARAP drag update ≤ 2 × naive update", "project.update_arap / project.update_naive", 2.0),
     ("ARAP precomputation ≤ 1 × libigl", "project.bind_arap / libigl.precompute", 1.0),
