@@ -65,11 +65,16 @@ def test_the_refined_energy_is_the_converged_one_and_becomes_the_warm_start(smal
     assert (np.diff(history) <= 0).all() and refined_energy < interactive_energy
     deformer.deform(targets, warm_start=False)
     assert refined_energy == pytest.approx(deformer.stats.energy, rel=1e-6)
-    # Warm from the refined shape, a converged deform has (almost) nothing left to do.
+    # Warm from the refined shape, a converged deform has (almost) nothing left to do:
+    # a few Newton steps that barely move. (How many is decided at rounding level: its
+    # first trust region is the local/global step's length, shorter than Newton's
+    # along the slow modes, and whether it grows depends on energy differences of
+    # 1e-16: one to three on the platforms tested.)
     deformer.deform(targets, interactive=True)
-    run_to_the_end(deformer.refinement())
-    deformer.deform(targets)
-    assert deformer.stats.iterations <= 2
+    refined = run_to_the_end(deformer.refinement())
+    again = deformer.deform(targets)
+    assert deformer.stats.result == "converged" and deformer.stats.iterations <= 3
+    assert np.abs(again - refined).max() <= TOLERANCE * diagonal(small_tube[0])
 
 
 def test_a_deform_between_slices_makes_the_refinement_stale(small_tube):
