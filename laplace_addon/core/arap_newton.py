@@ -29,11 +29,12 @@ local/global step), truncated after Steihaug [1983]: it stops on negative
 curvature (returning what it has, or the preconditioned gradient if that was
 the first direction) or once the residual has fallen by the constant forcing
 term η = _FORCING (a linearly convergent inexact Newton method [Dembo,
-Eisenstat and Steihaug 1982]; _FORCING says why not a superlinear choice). Local/global ARAP, even
-with L-BFGS, needs ~κ iterations on the slow modes (a long part bending, a free
-limb swinging), where the Hessian of E(·, R) with R frozen (2Q) is far stiffer
-than the true one; CG needs ~√κ. Then a backtracking line search to Armijo's
-sufficient decrease on the full energy, so E never increases.
+Eisenstat and Steihaug 1982]; _FORCING says why not a superlinear choice).
+Local/global ARAP, even with L-BFGS, needs ~κ iterations on the slow modes (a
+long part bending, a free limb swinging), where the Hessian of E(·, R) with R
+frozen (4Q) is far stiffer than the true one; CG needs ~√κ. Then a
+backtracking line search to Armijo's sufficient decrease on the full energy, so
+E never increases.
 
 Stopping rule: the largest vertex move of an iteration, relative to the rest
 bounding box's diagonal, at or below ``step_tolerance``; ``max_iterations``
