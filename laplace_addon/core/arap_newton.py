@@ -32,9 +32,11 @@ term η = _FORCING (a linearly convergent inexact Newton method [Dembo,
 Eisenstat and Steihaug 1982]; _FORCING says why not a superlinear choice).
 Local/global ARAP, even with L-BFGS, needs ~κ iterations on the slow modes (a
 long part bending, a free limb swinging), where the Hessian of E(·, R) with R
-frozen (4Q) is far stiffer than the true one; CG needs ~√κ. Then a
-backtracking line search to Armijo's sufficient decrease on the full energy, so
-E never increases.
+frozen (4Q) is far stiffer than the true one; CG needs ~√κ. The step is kept
+when the full energy falls by a fraction of what the model predicts (a trust
+region in the Q norm); a rejected one is first tried shorter along its own
+direction (backtracking [Nocedal and Yuan 1998]), so E never increases and a
+step's CG work is not lost to one poor prediction.
 
 Stopping rule: the largest vertex move of an iteration, relative to the rest
 bounding box's diagonal, at or below ``step_tolerance``; ``max_iterations``
@@ -45,11 +47,13 @@ Inputs: ``ArapTerms`` (arap_energy.py), the factored ``ReducedSystem``
 start from, and an ``energy(displacement, rotations)`` that returns the local
 step's rotations and the full energy at a displacement.
 
-References: T. Steihaug, "The conjugate gradient method and trust regions in
-large scale optimization", SIAM J. Numer. Anal. 20 (1983); R. S. Dembo, S. C.
-Eisenstat and T. Steihaug, "Inexact Newton methods", SIAM J. Numer. Anal. 19
-(1982); S. C. Eisenstat and H. F. Walker, "Choosing the forcing terms in an
-inexact Newton method", SIAM J. Sci. Comput. 17 (1996).
+References: J. Nocedal and Y. Yuan, "Combining trust region and line search
+techniques", Advances in Nonlinear Programming (1998); T. Steihaug, "The
+conjugate gradient method and trust regions in large scale optimization", SIAM
+J. Numer. Anal. 20 (1983); R. S. Dembo, S. C. Eisenstat and T. Steihaug,
+"Inexact Newton methods", SIAM J. Numer. Anal. 19 (1982); S. C. Eisenstat and
+H. F. Walker, "Choosing the forcing terms in an inexact Newton method", SIAM J.
+Sci. Comput. 17 (1996).
 """
 
 import dataclasses
@@ -67,6 +71,22 @@ from .pieces import named
 _ACCEPT_ABOVE = 1e-4
 _SHRINK_BELOW, _SHRINK = 0.25, 0.25
 _GROW_ABOVE, _GROW = 0.75, 2.0
+# The first radius, in local/global steps: that step's length √(gᵀQ⁻¹g) is where
+# the model is sure to hold, and from it the radius only doubles; four lengths
+# save the first two doublings.
+_FIRST_RADIUS = 4.0
+# A rejected step is backtracked along [Nocedal and Yuan 1998] before the
+# radius shrinks: at most this many shorter trials, each a local step with no
+# new CG run. Where the energy is far from quadratic (igea's edit: a step at
+# the radius raising the energy by 2–10× the decrease its model predicted)
+# shrinking alone cut the radius 30-fold in two rejections and took six
+# iterations to grow back, each time; and a rejected step of 100 CG iterations
+# (the plane) was lost whole. Measured, cold converged solves one after another
+# on 2 shared cores, Newton iterations and seconds before → after these two:
+#     igea 99 → 74 (47.6 → 43.6 s), the plane 30 → 23 (9.6 → 8.5 s),
+#     tube-50k 21 → 19 (7.7 → 6.3 s), tube-100k 32 → 25 (17.4 → 16.2 s),
+#     the bar, the cactus, the cylinder, tube-20k: within noise (0.2–2 s).
+_BACKTRACKS = 3
 # A rejected step this short (relative to the displacement, in the Q norm) is rounding.
 _ROUNDING = 1e-12
 _MAX_CG_ITERATIONS = 100
@@ -110,6 +130,7 @@ class NewtonResult:
     displacement : (u, 3) float64, rotations : (9, cells) float64 at the result
     energy : float, history : list of float, the energy before and after each iteration
     iterations : int, Newton iterations; cg_iterations : int, Hessian products in all
+    backtracks : int, shorter trials of rejected steps (``_BACKTRACKS``)
     last_step : float, the last iteration's largest vertex move relative to the diagonal
     converged : bool, whether that move reached the step tolerance
     """
@@ -122,6 +143,7 @@ class NewtonResult:
     cg_iterations: int
     last_step: float
     converged: bool
+    backtracks: int = 0
 
 
 class ReducedHessian:
@@ -369,7 +391,7 @@ def converging(
     """
     history = [energy]
     radius = None
-    iterations = cg_iterations = 0
+    iterations = cg_iterations = backtracks = 0
     last_step, converged = np.inf, False
     gradient = None
     preconditioner = lbfgs.Lbfgs(0, precondition).product_pieces
@@ -384,10 +406,10 @@ def converging(
             last_step, converged = 0.0, True
             break
         if radius is None:
-            # The local/global step's length in the Q norm, √(gᵀQ⁻¹g): where the
-            # first trust region begins.
+            # The local/global step's length in the Q norm, √(gᵀQ⁻¹g), scales the
+            # first trust region.
             preconditioned = yield from named("preconditioner", preconditioner(gradient))
-            radius = np.sqrt(inner(gradient, preconditioned))
+            radius = _FIRST_RADIUS * np.sqrt(inner(gradient, preconditioned))
         pairs = []
         cg = steihaug_cg_pieces(
             hessian.apply_pieces,
@@ -415,10 +437,6 @@ def converging(
         candidate_rotations, candidate_energy = yield from named("trial step", trial)
         # E's gradient and Hessian are 4g and 4H: the model predicts 4·predicted.
         ratio = (candidate_energy - energy) / (4.0 * predicted) if predicted < 0 else -1.0
-        if ratio < _SHRINK_BELOW:
-            radius = _SHRINK * step_norm
-        elif ratio > _GROW_ABOVE and not interior:
-            radius = _GROW * radius
         largest_move = float(np.sqrt((step**2).sum(axis=1).max()) / diagonal)
         if ratio <= _ACCEPT_ABOVE:
             # Rejected. The energy is smooth: a step this short that its quadratic
@@ -427,7 +445,25 @@ def converging(
             if negligible or largest_move <= step_tolerance:
                 last_step, converged = largest_move, True
                 break
-            continue
+            accepted, share = False, 1.0
+            if predicted < 0:
+                start = (displacement, rotations, energy)
+                shorter = _backtracking(
+                    energy_at, start, gradient, step, predicted, candidate_energy
+                )
+                accepted, share, candidate_rotations, candidate_energy, tried = yield from shorter
+                backtracks += tried
+            if not accepted:
+                radius = _SHRINK * share * step_norm
+                continue
+            # Kept shorter: the radius becomes the length the energy accepted.
+            step, step_norm, interior = share * step, share * step_norm, False
+            radius = step_norm
+            largest_move *= share
+        elif ratio < _SHRINK_BELOW:
+            radius = _SHRINK * step_norm
+        elif ratio > _GROW_ABOVE and not interior:
+            radius = _GROW * radius
         last_step = largest_move
         displacement, rotations = displacement + step, candidate_rotations
         energy = candidate_energy
@@ -437,5 +473,49 @@ def converging(
             converged = True
             break
     return NewtonResult(
-        displacement, rotations, energy, history, iterations, cg_iterations, last_step, converged
+        displacement,
+        rotations,
+        energy,
+        history,
+        iterations,
+        cg_iterations,
+        last_step,
+        converged,
+        backtracks,
     )
+
+
+def _backtracking(energy_at, start, gradient, step, predicted, trial_energy):
+    """Shorter trials along a rejected trust-region step p: a generator of pieces.
+
+    Each share τ of p minimizes the quadratic through E(0), E's slope 4gᵀp and
+    the last trial's energy, kept within [0.1, 0.5] of the last share; τp is
+    accepted once the energy falls by more than _ACCEPT_ABOVE of the model's
+    prediction for it, 4(τ gᵀp + ½ τ² pᵀHp).
+
+    Parameters
+    ----------
+    energy_at : as ``converging``'s
+    start : (displacement, rotations, energy), where p starts
+    gradient, step : (u, 3) float64, g and p
+    predicted : float < 0, gᵀp + ½ pᵀHp
+    trial_energy : float, E at the full step, which was rejected
+
+    Returns (``StopIteration.value``) (accepted, share, rotations, energy, trials):
+    whether a share was accepted, the last share tried, the local step's
+    rotations and the energy there if accepted (else None), and the trials taken.
+    """
+    displacement, rotations, energy = start
+    slope = inner(gradient, step)
+    curvature = 2.0 * (predicted - slope)  # pᵀHp
+    share = 1.0
+    for trials in range(1, _BACKTRACKS + 1):
+        rise = trial_energy - energy - 4.0 * slope * share
+        guess = -2.0 * slope * share**2 / rise if rise > 0 else 0.5 * share
+        share = min(max(guess, 0.1 * share), 0.5 * share)
+        trial = energy_at(displacement + share * step, rotations)
+        trial_rotations, trial_energy = yield from named("trial step", trial)
+        model = 4.0 * share * (slope + 0.5 * share * curvature)
+        if model < 0 and (trial_energy - energy) / model > _ACCEPT_ABOVE:
+            return True, share, trial_rotations, trial_energy, trials
+    return False, share, None, None, _BACKTRACKS

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from laplace_addon.core import LaplacianDeformer
-from laplace_addon.core.arap_newton import steihaug_cg_pieces
+from laplace_addon.core import LaplacianDeformer, arap_newton
+from laplace_addon.core.arap_newton import converging, steihaug_cg_pieces
 from laplace_addon.core.pieces import finished
 from tests.meshes import tube, twisted_targets
 
@@ -121,3 +121,51 @@ def test_steihaug_cg_solves_inside_the_region_and_stops_on_its_boundary():
     ))  # fmt: skip
     assert not interior and np.isclose(np.linalg.norm(step), 1.0)
     assert np.vdot(gradient, step) < 0 and predicted < 0
+
+
+class PseudoHuber:
+    """E(x) = 4 Σ (√(1 + x²) − 1) over the entries of a (u, 3) x, in ``converging``'s
+    convention (g and H a quarter of E's gradient and Hessian): convex, nearly
+    linear far from 0, so that a Newton step from there overshoots it by far."""
+
+    def at_pieces(self, positions, rotations):
+        self.curvature = (1.0 + positions**2) ** -1.5
+        yield "all"
+
+    def apply_pieces(self, direction):
+        yield "all"
+        return self.curvature * direction
+
+    @staticmethod
+    def gradient_at(displacement, rotations):
+        yield "all"
+        return displacement / np.sqrt(1.0 + displacement**2)
+
+    @staticmethod
+    def energy_at(displacement, rotations):
+        yield "all"
+        return rotations, 4.0 * float(np.sum(np.sqrt(1.0 + displacement**2) - 1.0))
+
+
+def newton_on_pseudo_huber():
+    start = np.linspace(2.0, 40.0, 12).reshape(4, 3)
+    energy = finished(PseudoHuber.energy_at(start, None))[1]
+    function = PseudoHuber()
+    return finished(converging(
+        function, lambda vector: vector, function.gradient_at, function.energy_at, start, None,
+        energy, lambda displacement: displacement, 1.0, 1e-10, 200,
+    ))  # fmt: skip
+
+
+def test_a_rejected_step_is_backtracked_along_instead_of_lost(monkeypatch):
+    result = newton_on_pseudo_huber()
+    assert result.converged and np.abs(result.displacement).max() <= 1e-9
+    assert result.backtracks >= 1
+    assert np.all(np.diff(result.history) < 0)
+    # Shrinking the radius alone, the same overshoots cost whole iterations, each a
+    # linearization and a CG run, where a backtrack costs an energy.
+    monkeypatch.setattr(arap_newton, "_BACKTRACKS", 0)
+    shrinking = newton_on_pseudo_huber()
+    assert shrinking.converged and shrinking.backtracks == 0
+    assert result.iterations < shrinking.iterations
+    assert result.cg_iterations < shrinking.cg_iterations
