@@ -14,8 +14,11 @@ median and the longest piece of each kind (a shared machine stretches a few
 pieces: the medians show what each costs), the slices' count, and the refined
 shape's largest vertex distance from the cold converged solve
 (``deform(warm_start=False)``) relative to the bounding-box diagonal, with that
-solve's time. Targets (issue 12): converged within 3 s at 100k, no slice over
-1/30 s.
+solve's time. Like the timer, it takes the solve's latest shape every
+``PREVIEW_SECONDS`` of refinement (the Blender layer writes it: the mesh
+settles in view), and reports when the shown shape first came within
+``CLOSE`` of the diagonal of the refined one. Targets (issue 12): converged
+within 3 s at 100k, no slice over 1/30 s.
 """
 
 import argparse
@@ -23,10 +26,14 @@ import time
 
 import numpy as np
 
-from laplace_addon.blender.refinement import SETTLE_SECONDS, SLICE_SECONDS
+from laplace_addon.blender.refinement import PREVIEW_SECONDS, SETTLE_SECONDS, SLICE_SECONDS
 from laplace_addon.core import LaplacianDeformer
 
 from .meshes import TUBE_HEIGHT, rotation_about, tube
+
+# The shown shape counts as there within this fraction of the diagonal (issue 12's
+# converged solve: within 0.1% of the reference).
+CLOSE = 1e-3
 
 
 def drag_targets(case, steps):
@@ -60,14 +67,25 @@ def measure(case, steps):
         return finished
 
     refinement.step = timed_step
-    slices = []
+    slices, shown, shown_at = [], [], 0.0
     while True:
         start = time.perf_counter()
         finished = refinement.run(SLICE_SECONDS)
         slices.append(time.perf_counter() - start)
         if finished:
             break
+        if sum(slices) - shown_at >= PREVIEW_SECONDS:
+            preview = refinement.take_preview()
+            if preview is not None:
+                shown_at = sum(slices)
+                shown.append((shown_at, preview))
     refined, stats = refinement.positions, deformer.stats
+    shown.append((sum(slices), refined))
+    close_at = next(
+        at
+        for at, shape in shown
+        if np.linalg.norm(shape - refined, axis=1).max() <= CLOSE * deformer.diagonal
+    )
     result = {
         "iterations": stats.iterations,
         "cg_iterations": stats.cg_iterations,
@@ -82,6 +100,8 @@ def measure(case, steps):
         "vertices": len(case.vertices),
         "drag_median_s": float(np.median(drag_seconds)),
         "refine_s": float(sum(slices)),
+        "shown_close_s": float(close_at),
+        "previews": len(shown) - 1,
         "slices": len(slices),
         "longest_slice_s": float(max(slices)),
         "median_slice_s": float(np.median(slices)),
@@ -111,7 +131,9 @@ def main(argv=None):
         print(
             f"{row['case']} ({row['vertices']} vertices): drag step {row['drag_median_s']:.3f} s "
             f"(median); refinement {row['refine_s']:.2f} s in {row['slices']} slices "
-            f"(+ {SETTLE_SECONDS} s settle), median slice {row['median_slice_s'] * 1000:.1f} ms, "
+            f"(+ {SETTLE_SECONDS} s settle; shown within {CLOSE:.1%} of it after "
+            f"{row['shown_close_s']:.2f} s, {row['previews']} previews), "
+            f"median slice {row['median_slice_s'] * 1000:.1f} ms, "
             f"longest {row['longest_slice_s'] * 1000:.1f} ms "
             f"(budget {SLICE_SECONDS * 1000:.1f}; {row['overrun_slices']} over it), longest piece "
             f"{row['longest_piece_s'] * 1000:.1f} ms of {row['pieces']}; "

@@ -7,9 +7,11 @@ converged solve from that shape (``core.refinement``: the engine's
 converged solve, resumable between pieces of bounded cost), running pieces
 while the next is expected to end within ``SLICE_SECONDS`` and then returning
 to Blender's main loop, so a call blocks it for a slice, overrun only by a
-piece that takes longer than the ones like it before. When the solve has
-converged the shape is written; the panel says "Refining…" meanwhile and
-"Converged" after (``label``).
+piece that takes longer than the ones like it before. Every
+``PREVIEW_SECONDS`` the latest shape the solve reached is written (each of
+lower energy than the last: the mesh settles in view), and when the solve has
+converged its shape is; the panel says "Refining…" meanwhile and "Converged"
+after (``label``).
 
 Any solve of the object (a new move, a frame change, an operator) supersedes
 a running refinement: the scheduler cancels it, and the timer drops one that
@@ -39,6 +41,10 @@ SLICE_SECONDS = 1.0 / 30.0
 # Handles still for this long count as stopped: transform steps of a drag come
 # at the display's rate, so a shorter pause is a drag still under way.
 SETTLE_SECONDS = 0.1
+# How often a refinement's progress is shown: often enough to watch the shape
+# settle, seldom enough that the redraws cost little of the solve (the write and
+# the evaluation after it take ~1.5 ms at 10⁵ vertices in the bpy module).
+PREVIEW_SECONDS = 0.25
 REFINING, CONVERGED = "Refining…", "Converged"
 
 
@@ -48,6 +54,7 @@ class _Entry:
     refinement: object  # core.refinement.Refinement
     solved_matrices: list  # the handles' solved poses its interactive shape was for
     not_before: float  # clock time at which it may run
+    shown_at: float  # clock time of its last preview (of its start before the first)
 
 
 _running = {}  # object name → _Entry
@@ -63,11 +70,13 @@ def start(obj):
     binding = session.lookup_any(obj)
     if binding is None or binding.deformer.stats.result != "interactive":
         return
+    now = perf_counter()
     _running[obj.name] = _Entry(
         binding,
         binding.deformer.refinement(),
         _solved_matrices(obj),
-        perf_counter() + SETTLE_SECONDS,
+        now + SETTLE_SECONDS,
+        now,
     )
     lifecycle.redraw_sidebars()
     if not bpy.app.timers.is_registered(refine_pending):
@@ -96,9 +105,10 @@ def refining_names():
 def refine_pending():
     """The timer: one slice of refinement over the objects whose handles settled.
 
-    Runs pieces of each refinement in turn within ``SLICE_SECONDS`` of the call
-    (``Refinement.run``); writes each that converged. Returns the interval to the
-    next call, or None (the timer ends) when none is left.
+    Writes each refinement's latest shape if its last was shown ``PREVIEW_SECONDS``
+    ago, then runs its pieces, in turn, within ``SLICE_SECONDS`` of the call
+    (``Refinement.run``); writes each that converged. Returns the interval to
+    the next call, or None (the timer ends) when none is left.
     """
     clock = perf_counter  # the module's, read at each call, so that another can stand in
     begin = clock()
@@ -108,8 +118,15 @@ def refine_pending():
         if obj is None or not _still_current(obj, entry):
             del _running[name]
             continue
+        if entry.not_before > begin or clock() - begin >= SLICE_SECONDS:
+            continue
+        if begin - entry.shown_at >= PREVIEW_SECONDS:
+            shape = entry.refinement.take_preview()
+            if shape is not None:
+                _write(obj, entry, shape)
+                entry.shown_at = clock()
         left = SLICE_SECONDS - (clock() - begin)
-        if entry.not_before > begin or left <= 0:
+        if left <= 0:
             continue
         try:
             finished = entry.refinement.run(left, clock)
@@ -118,7 +135,9 @@ def refine_pending():
             continue
         if finished:
             del _running[name]
-            _write(obj, entry)
+            if _write(obj, entry, entry.refinement.positions):
+                _converged.add(obj.name)
+                lifecycle.redraw_sidebars()
     if not _running:
         lifecycle.redraw_sidebars()
         return None
@@ -146,15 +165,14 @@ def _still_current(obj, entry):
         return False
 
 
-def _write(obj, entry):
-    positions = entry.binding.symmetrized(entry.refinement.positions)
+def _write(obj, entry, positions):
+    """Write a refinement's (n, 3) `positions` (its result or a preview): True if written."""
     try:
         with handlers_paused():
-            lifecycle.write_solved(obj, entry.binding, positions)
-    except DeformError:  # refused (non-finite): the interactive shape stays
-        return
-    _converged.add(obj.name)
-    lifecycle.redraw_sidebars()
+            lifecycle.write_solved(obj, entry.binding, entry.binding.symmetrized(positions))
+    except DeformError:  # refused (non-finite): the shape shown before stays
+        return False
+    return True
 
 
 def _solved_matrices(obj):

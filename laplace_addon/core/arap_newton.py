@@ -360,6 +360,7 @@ def converging(
     step_tolerance,
     max_iterations,
     max_cg_iterations=_MAX_CG_ITERATIONS,
+    accepted=None,
 ):
     """Trust-region Newton–CG iterations from (displacement, rotations) to the step tolerance.
 
@@ -377,6 +378,8 @@ def converging(
     diagonal : float, the rest bounding box's diagonal
     step_tolerance : float ≥ 0, max_iterations : int ≥ 0 (trial steps, kept or not)
     max_cg_iterations : int, the cap of one inner solve
+    accepted : optional (u, 3) displacement → None, called with each iterate kept (a
+        lower energy): a caller showing the solve's progress; the array is not reused
 
     A generator (pieces.py), resumable between pieces of bounded cost: it
     yields the piece's name after each and returns (``StopIteration.value``)
@@ -445,15 +448,15 @@ def converging(
             if negligible or largest_move <= step_tolerance:
                 last_step, converged = largest_move, True
                 break
-            accepted, share = False, 1.0
+            shortened, share = False, 1.0
             if predicted < 0:
                 start = (displacement, rotations, energy)
                 shorter = _backtracking(
                     energy_at, start, gradient, step, predicted, candidate_energy
                 )
-                accepted, share, candidate_rotations, candidate_energy, tried = yield from shorter
+                shortened, share, candidate_rotations, candidate_energy, tried = yield from shorter
                 backtracks += tried
-            if not accepted:
+            if not shortened:
                 radius = _SHRINK * share * step_norm
                 continue
             # Kept shorter: the radius becomes the length the energy accepted.
@@ -468,6 +471,8 @@ def converging(
         displacement, rotations = displacement + step, candidate_rotations
         energy = candidate_energy
         history.append(energy)
+        if accepted is not None:
+            accepted(displacement)
         gradient = None
         if interior and last_step <= step_tolerance:
             converged = True

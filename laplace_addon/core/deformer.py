@@ -492,7 +492,8 @@ class LaplacianDeformer:
         Returns
         -------
         Refinement, whose ``positions`` (n, 3) float64 are set once it finished;
-        ``stats`` then describe it (``result`` "refined", or "capped")
+        ``stats`` then describe it (``result`` "refined", or "capped"). On the
+        way its ``take_preview()`` gives the latest shape the solve reached.
 
         Raises
         ------
@@ -503,12 +504,25 @@ class LaplacianDeformer:
             raise ValueError("nothing to refine: the last deform was not an interactive arap one")
         targets, local_targets = self._refinable
         generation = self._generation
-        pieces = self._solver.refinement(local_targets)
+        kept = [None]  # the displacement of the last iterate kept and not yet previewed
 
-        def finish(displacement, seconds):
+        def accepted(displacement):
+            kept[0] = displacement
+
+        pieces = self._solver.refinement(local_targets, accepted)
+
+        def positions_of(displacement):
             positions = self.rest.copy()
             positions[self.handles] = targets
             positions[self.unknown] = self.rest[self.unknown] + self._unit * displacement
+            return positions
+
+        def preview():
+            displacement, kept[0] = kept[0], None
+            return None if displacement is None else positions_of(displacement)
+
+        def finish(displacement, seconds):
+            positions = positions_of(displacement)
             self._energies_to_mesh_units()
             self.stats.solve_seconds = seconds
             self.stats.max_residual = self.residual(positions, targets)
@@ -521,7 +535,9 @@ class LaplacianDeformer:
         def current():
             return self._generation == generation
 
-        return Refinement(pieces, finish, current, lambda error: _too_far(local_targets, error))
+        return Refinement(
+            pieces, finish, current, lambda error: _too_far(local_targets, error), preview
+        )
 
     def _energies_to_mesh_units(self):
         # Energies are quadratic in lengths: back from the solvers' frame.

@@ -21,9 +21,15 @@ between two slices leaves it intact but makes it stale: its result would
 overwrite a newer one, and ``step`` refuses it. A stale or abandoned
 refinement is simply dropped.
 
+On the way, ``take_preview`` gives the latest iterate the solve kept: each of
+lower ARAP energy than the one before, with the handles at their targets and
+the anchors at rest, for a caller that shows the shape settling (the Blender
+timer writes one every ``PREVIEW_SECONDS`` of its own).
+
 Inputs: the solver's generator of pieces returning the (u, 3) displacement,
 and the deformer's callbacks (positions from it; whether no deform came since;
-the error for a floating-point overflow). Output: ``positions`` (n, 3) float64.
+the error for a floating-point overflow; the positions of the latest iterate
+not yet previewed, or None). Output: ``positions`` (n, 3) float64.
 """
 
 import collections
@@ -51,11 +57,12 @@ class Refinement:
     last_piece : str, what the last piece did
     """
 
-    def __init__(self, pieces, finish, current, overflow):
+    def __init__(self, pieces, finish, current, overflow, preview=None):
         self._pieces = pieces
         self._finish = finish
         self._current = current
         self._overflow = overflow
+        self._preview = preview
         self.positions = None
         self.pieces = 0
         self.seconds = 0.0
@@ -73,6 +80,16 @@ class Refinement:
     def stale(self):
         """True when the deformer has deformed since this refinement began."""
         return not self.done and not self._current()
+
+    def take_preview(self):
+        """(n, 3) float64 positions of the latest iterate kept since the last call, or None.
+
+        None too once finished (``positions`` holds the result) or stale (the
+        iterate is for targets a deform has replaced).
+        """
+        if self.done or self.stale or self._preview is None:
+            return None
+        return self._preview()
 
     def step(self):
         """Run one piece. True once finished.

@@ -113,6 +113,31 @@ def test_a_stopped_drag_is_refined_to_the_converged_shape(bound_strip, interacti
     assert refinement.label(obj) == ""  # the frame's shape is not a refinement's
 
 
+def test_the_shape_is_shown_settling_while_it_refines(bound_strip, interactive, clock):
+    obj, empty = bound_strip
+    drag(empty, 1.0)
+    shown = [positions(obj)]
+    settle(clock)
+    clock.tick = refinement.SLICE_SECONDS / 4  # a slice runs a few pieces
+    while refinement.refine_pending() is not None:
+        # What Blender evaluates after the timer returns: a preview's write moves no
+        # handle, so nothing is solved and the refinement goes on.
+        bpy.context.view_layer.update()
+        if refinement.label(obj) == refinement.REFINING:
+            assert stats(obj).result == "interactive"
+            assert refinement.refining_names() == {obj.name}
+            now = positions(obj)
+            if not np.array_equal(now, shown[-1]):
+                shown.append(now)
+    refined = positions(obj)
+    assert stats(obj).result == "refined" and refinement.label(obj) == refinement.CONVERGED
+    previews = shown[1:-1] if np.array_equal(shown[-1], refined) else shown[1:]
+    assert len(previews) >= 2
+    # Each preview is of the same solve on its way: nearer the result than the drag's shape.
+    farthest = np.abs(shown[0] - refined).max()
+    assert all(np.abs(preview - refined).max() < farthest for preview in previews)
+
+
 def test_a_move_interrupts_the_refinement_and_its_result_is_never_written(
     bound_strip, interactive, clock
 ):

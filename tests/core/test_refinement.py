@@ -77,6 +77,52 @@ def test_the_refined_energy_is_the_converged_one_and_becomes_the_warm_start(smal
     assert np.abs(again - refined).max() <= TOLERANCE * diagonal(small_tube[0])
 
 
+def exact_energy(deformer, targets, positions):
+    """The ARAP energy (the deformer's units) of `positions`, rotations to rounding."""
+    solver = deformer._solver
+    local_targets = (targets - deformer._origin) / deformer._unit
+    unknown = deformer.unknown
+    displacement = (positions[unknown] - deformer.rest[unknown]) / deformer._unit
+    rotations, _ = solver._local_step(local_targets, displacement, None, 1e-12)
+    return solver._local_step(local_targets, displacement, rotations, 1e-12)[1]
+
+
+def test_previews_show_the_solve_settling_with_the_constraints_exact(small_tube):
+    vertices, _, anchors, handles = small_tube
+    deformer, targets = bound(small_tube)
+    interactive = deformer.deform(targets, interactive=True)
+    refinement = deformer.refinement()
+    assert refinement.take_preview() is None  # nothing kept yet
+    previews = []
+    while not refinement.step():
+        shape = refinement.take_preview()
+        if shape is not None:
+            previews.append(shape)
+            assert refinement.take_preview() is None  # each is given once
+    assert refinement.take_preview() is None  # finished: the result is in positions
+
+    assert len(previews) >= 5
+    energies = [exact_energy(deformer, targets, shape) for shape in previews]
+    start = exact_energy(deformer, targets, interactive)
+    assert energies[0] < start
+    assert np.all(np.diff(energies) <= 1e-12 * start)  # settling, never climbing
+    for shape in previews:
+        np.testing.assert_array_equal(shape[handles], targets)
+        np.testing.assert_array_equal(shape[anchors], vertices[anchors])
+    # The result is the last iterate kept, no worse than any shown before it.
+    assert exact_energy(deformer, targets, refinement.positions) <= energies[-1]
+
+
+def test_a_stale_refinement_gives_no_preview(small_tube):
+    deformer, targets = bound(small_tube)
+    deformer.deform(targets, interactive=True)
+    refinement = deformer.refinement()
+    while refinement.pieces < 40:
+        refinement.step()
+    deformer.deform(targets * 1.1, interactive=True)
+    assert refinement.stale and refinement.take_preview() is None
+
+
 def test_a_deform_between_slices_makes_the_refinement_stale(small_tube):
     deformer, targets = bound(small_tube)
     deformer.deform(targets, interactive=True)

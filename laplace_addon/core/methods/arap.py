@@ -125,7 +125,7 @@ class ArapSolver:
         result = finished(self._converging(state, self.hessian))
         return self._keep(result, "converged")
 
-    def refinement(self, targets):
+    def refinement(self, targets, accepted=None):
         """The converged solve continued from the last result, in pieces: a generator.
 
         It yields each piece's name after it, pieces of bounded cost (``arap_newton.converging``)
@@ -133,13 +133,15 @@ class ArapSolver:
         start, with ``stats.result`` "refined" (or "capped"). It linearizes with
         a Hessian of its own, so a deform between two pieces leaves it intact;
         the warm start it began from is not changed until it finishes.
+        `accepted`, if given, is called with the displacement (u, 3) of each
+        iterate the solve keeps on the way, every one of lower energy than the last.
         """
         state = self._start(targets, warm_start=True)
         yield "start"
         hessian = arap_newton.ReducedHessian(
             self.terms, self.system.matrix, self.problem.unknown, len(self.problem.rest)
         )
-        result = yield from self._converging(state, hessian)
+        result = yield from self._converging(state, hessian, accepted=accepted)
         return self._keep(result, "refined")
 
     def _keep(self, result, name):
@@ -207,14 +209,15 @@ class ArapSolver:
         moved = targets - self.problem.rest[self.problem.handles]
         return self.system.residual(displacement, moved, self._extra(loads))
 
-    def _lbfgs(self, state, iterations, memory=None, stall=0.0):
+    def _lbfgs(self, state, iterations, memory=None, stall=0.0, accepted=None):
         """`iterations` L-BFGS-accelerated local/global iterations from `state` (``_start``).
 
         A generator of pieces (pieces.py: the loads, the gradient, the
         direction's loops and back-substitution, each trial's local step)
         returning the displacement, its rotations and the energy history. Stops
         early when no descent is left but rounding, or after an iteration that
-        lowered the energy by less than `stall` of it.
+        lowered the energy by less than `stall` of it. `accepted` as
+        ``arap_newton.converging``'s.
         """
         targets, displacement, rotations, energy, loads = state
         terms, options = self.terms, self.problem.options
@@ -255,11 +258,13 @@ class ArapSolver:
             gain = energy - candidate_energy
             displacement, rotations, energy = candidate, candidate_rotations, candidate_energy
             history.append(energy)
+            if accepted is not None:
+                accepted(displacement)
             if gain < stall * abs(energy):
                 break
         return displacement, rotations, history
 
-    def _converging(self, state, hessian, step_tolerance=None):
+    def _converging(self, state, hessian, step_tolerance=None, accepted=None):
         """The converged solve from `state`, a generator of pieces returning a ``NewtonResult``.
 
         Far from the minimum Newton's quadratic model is poor (the rotations turn
@@ -267,20 +272,21 @@ class ArapSolver:
         local/global iteration, one back-substitution, still lowers the energy
         by a good fraction: L-BFGS runs until it gains less than _NEWTON_FROM
         of the energy in an iteration, then Newton–CG, linearized in `hessian`,
-        to `step_tolerance` (None: ``options.tolerance``).
+        to `step_tolerance` (None: ``options.tolerance``); `accepted` gets each
+        iterate kept on the way (``arap_newton.converging``).
         """
         options = self.problem.options
         if step_tolerance is None:
             step_tolerance = options.tolerance
-        descent = self._lbfgs(state, _DESCENT_ITERATIONS, stall=_NEWTON_FROM)
+        descent = self._lbfgs(state, _DESCENT_ITERATIONS, stall=_NEWTON_FROM, accepted=accepted)
         displacement, rotations, history = yield from named("descent", descent)
         state = (state[0], displacement, rotations, history[-1], None)
-        newton = self._newton(state, step_tolerance, options.max_iterations, hessian)
+        newton = self._newton(state, step_tolerance, options.max_iterations, hessian, accepted)
         result = yield from newton
         result.history[:1] = history
         return result
 
-    def _newton(self, state, step_tolerance, max_iterations, hessian):
+    def _newton(self, state, step_tolerance, max_iterations, hessian, accepted=None):
         """Newton–CG (arap_newton.py) from `state` to the step tolerance, linearized in
         `hessian` (a ``ReducedHessian``): a generator of pieces returning a ``NewtonResult``."""
         targets, displacement, rotations, energy, _ = state
@@ -308,6 +314,7 @@ class ArapSolver:
             self.problem.diagonal,
             step_tolerance,
             max_iterations,
+            accepted=accepted,
         )
 
     def _harmonic_rotations(self, targets):
