@@ -1,0 +1,157 @@
+"""GUI check, in a real Blender with the extension installed: a drag's refinement in view.
+
+Not collected by pytest (``check_*``). Run it from the worktree with the extension zip
+installed (see ``run_check_refinement_preview.sh``):
+
+    real-blender gui blender --python tests/blender/gui/check_refinement_preview.py
+
+It binds a 20,000-vertex ARAP tube (bottom ring anchored, top ring a handle on an Empty),
+drags the Empty in twelve timer steps as a mouse drag would move it, then watches the panel's
+label and the mesh every 0.1 s until the label reads "Converged": it prints one
+``LAPLACE-CHECK`` line with how many shapes the mesh showed while "Refining…", when the label
+turned, and the refined shape's distance from a cold converged solve of the same pose (a
+frame change); it takes screenshots to /tmp (``import -window root``) mid-refinement and
+after, and quits with status 0. Blender 4.3.2, 2026-12-22: 25 shapes shown over 18 s, the
+refined shape 4e-6 of the diagonal from the cold one.
+"""
+
+import importlib
+import math
+import subprocess
+import time
+import traceback
+
+import addon_utils
+import bpy
+import numpy as np
+
+MODULE = "bl_ext.user_default.laplace_deform"
+RINGS, SEGMENTS = 100, 200
+DRAG_STEPS = 12
+
+
+def step(function):
+    """A timer step: any exception is printed and quits Blender, so a run never hangs."""
+
+    def run():
+        try:
+            return function()
+        except Exception:
+            traceback.print_exc()
+            print("LAPLACE-CHECK failed", flush=True)
+            bpy.ops.wm.quit_blender()
+        return None
+
+    return run
+
+
+def positions(obj):
+    flat = np.empty(3 * len(obj.data.vertices))
+    obj.data.vertices.foreach_get("co", flat)
+    return flat.reshape(-1, 3)
+
+
+def tube():
+    angles = np.linspace(0.0, 2.0 * np.pi, SEGMENTS, endpoint=False)
+    heights = np.linspace(0.0, 4.0, RINGS)
+    ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    vertices = np.concatenate([np.column_stack([ring, np.full(SEGMENTS, z)]) for z in heights])
+    index = np.arange(RINGS * SEGMENTS).reshape(RINGS, SEGMENTS)
+    nxt = np.roll(index, -1, axis=1)
+    quads = np.stack([index[:-1], nxt[:-1], nxt[1:], index[1:]], axis=-1).reshape(-1, 4)
+    mesh = bpy.data.meshes.new("Tube")
+    mesh.from_pydata(vertices.tolist(), [], quads.tolist())
+    obj = bpy.data.objects.new("Tube", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    bottom = obj.vertex_groups.new(name="bottom")
+    bottom.add(index[0].tolist(), 1.0, "REPLACE")
+    top = obj.vertex_groups.new(name="top")
+    top.add(index[-1].tolist(), 1.0, "REPLACE")
+    return obj
+
+
+class Check:
+    def __init__(self):
+        addon_utils.enable(MODULE, default_set=True)
+        self.refinement = importlib.import_module(MODULE + ".laplace_addon.blender.refinement")
+        for obj in list(bpy.data.objects):
+            bpy.data.objects.remove(obj)
+        self.obj = tube()
+        self.empty = bpy.data.objects.new("Handle", None)
+        bpy.context.scene.collection.objects.link(self.empty)
+        self.empty.location = (0.0, 0.0, 4.0)
+        settings = self.obj.laplace_deform
+        settings.anchor_group = "bottom"
+        settings.method = "arap"
+        handle = settings.handles.add()
+        handle.vertex_group = "top"
+        handle.empty = self.empty
+        bpy.context.view_layer.objects.active = self.obj
+        self.obj.select_set(True)
+        bpy.context.view_layer.update()
+        with bpy.context.temp_override(object=self.obj, active_object=self.obj):
+            assert bpy.ops.laplace.bind() == {"FINISHED"}
+        self.steps = 0
+        self.shown = []
+        self.stopped = None
+        self.shot_mid = False
+
+    def drag(self):
+        """One step of the drag: the Empty turned and moved a twelfth of the way."""
+        self.steps += 1
+        share = self.steps / DRAG_STEPS
+        self.empty.rotation_euler = (0.0, math.radians(90.0) * share, 0.0)
+        self.empty.location = (2.5 * share, 0.0, 4.0 - 1.5 * share)
+        if self.steps < DRAG_STEPS:
+            return 0.05
+        self.stopped = time.perf_counter()
+        self.shown = [positions(self.obj)]
+        bpy.app.timers.register(step(self.watch), first_interval=0.1)
+        return None
+
+    def watch(self):
+        label = self.refinement.label(self.obj)
+        now = positions(self.obj)
+        elapsed = time.perf_counter() - self.stopped
+        if label == "" and elapsed < 10.0:  # the drag's last solve still deferred to a timer
+            self.shown = [now]
+            return 0.1
+        if label == self.refinement.REFINING:
+            if not np.array_equal(now, self.shown[-1]):
+                self.shown.append(now)
+            redraw()
+            if len(self.shown) >= 3 and not self.shot_mid:
+                subprocess.run(["import", "-window", "root", "/tmp/laplace-refining.png"])
+                self.shot_mid = True
+            if elapsed < 120.0:
+                return 0.1
+        refined = now
+        subprocess.run(["import", "-window", "root", "/tmp/laplace-converged.png"])
+        bpy.context.scene.frame_set(bpy.context.scene.frame_current)  # cold, converged
+        cold = positions(self.obj)
+        size = np.linalg.norm(refined.max(axis=0) - refined.min(axis=0))
+        previews = len(self.shown) - 1
+        print(
+            f"LAPLACE-CHECK label {label!r} after {elapsed:.1f} s; {previews} shapes shown "
+            f"while refining; refined vs cold converged {np.abs(refined - cold).max() / size:.1e} "
+            f"of the diagonal; drag's shape vs refined "
+            f"{np.abs(self.shown[0] - refined).max() / size:.1e}",
+            flush=True,
+        )
+        bpy.ops.wm.quit_blender()
+        return None
+
+
+def redraw():
+    for window in bpy.context.window_manager.windows:
+        for area in window.screen.areas:
+            area.tag_redraw()
+
+
+def start():
+    subprocess.run(["xdotool", "key", "Escape"])  # the splash screen, over the viewport
+    check = Check()
+    bpy.app.timers.register(step(check.drag), first_interval=0.5)
+
+
+bpy.app.timers.register(step(lambda: start()), first_interval=1.0)
