@@ -2,7 +2,8 @@
 
 Not collected by pytest (``check_*``). Blender 4.3 crashed on this undo (4 runs of 4) while
 Add Handle left Edit Mode, created the Empty and entered Edit Mode again. Run it from the
-worktree, four times, with the extension zip installed (see ``run_check_add_handle_undo.sh``):
+worktree, four times, with the extension zip installed: ``RUNS=4 tests/blender/gui/run_check.sh
+check_add_handle_undo "undo survived"`` does all of it, or by hand:
 
     real-blender gui blender --factory-startup --python tests/blender/gui/check_add_handle_undo.py
 
@@ -11,29 +12,18 @@ timer (key presses cannot be delivered under Xvfb), prints one ``LAPLACE-CHECK``
 with what undo left, and quits with status 0; a crash ends Blender with a signal instead.
 """
 
-import traceback
+import pathlib
+import sys
 
 import addon_utils
 import bmesh
 import bpy
 
+sys.path.insert(0, str(pathlib.Path(__file__).parent))
+from timer_steps import step  # this folder, put on the path just above
+
 MODULE = "bl_ext.user_default.laplace_deform"
 SCENE = "/tmp/laplace-undo-check.blend"
-
-
-def step(function):
-    """A timer step: any exception is printed and quits Blender, so a run never hangs."""
-
-    def run():
-        try:
-            function()
-        except Exception:
-            traceback.print_exc()
-            print("LAPLACE-CHECK failed", flush=True)
-            bpy.ops.wm.quit_blender()
-        return None
-
-    return run
 
 
 def view3d_context():

@@ -1,7 +1,8 @@
 """GUI check, in a real Blender with the extension installed: a drag's refinement in view.
 
 Not collected by pytest (``check_*``). Run it from the worktree with the extension zip
-installed (see ``run_check_refinement_preview.sh``):
+installed: ``tests/blender/gui/run_check.sh check_refinement_preview "label 'Converged'"`` does
+all of it, or by hand:
 
     real-blender gui blender --python tests/blender/gui/check_refinement_preview.py
 
@@ -17,32 +18,21 @@ refined shape 4e-6 of the diagonal from the cold one.
 
 import importlib
 import math
+import pathlib
 import subprocess
+import sys
 import time
-import traceback
 
 import addon_utils
 import bpy
 import numpy as np
 
+sys.path.insert(0, str(pathlib.Path(__file__).parent))
+from timer_steps import step  # this folder, put on the path just above
+
 MODULE = "bl_ext.user_default.laplace_deform"
 RINGS, SEGMENTS = 100, 200
 DRAG_STEPS = 12
-
-
-def step(function):
-    """A timer step: any exception is printed and quits Blender, so a run never hangs."""
-
-    def run():
-        try:
-            return function()
-        except Exception:
-            traceback.print_exc()
-            print("LAPLACE-CHECK failed", flush=True)
-            bpy.ops.wm.quit_blender()
-        return None
-
-    return run
 
 
 def positions(obj):
@@ -154,4 +144,4 @@ def start():
     bpy.app.timers.register(step(check.drag), first_interval=0.5)
 
 
-bpy.app.timers.register(step(lambda: start()), first_interval=1.0)
+bpy.app.timers.register(step(start), first_interval=1.0)
