@@ -34,6 +34,7 @@ from .meshes import TUBE_HEIGHT, rotation_about, tube
 # The shown shape counts as there within this fraction of the diagonal (issue 12's
 # converged solve: within 0.1% of the reference).
 CLOSE = 1e-3
+DRAG_STEPS = 24
 
 
 def drag_targets(case, steps):
@@ -122,7 +123,7 @@ def measure(case, steps):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("cases", nargs="*", default=["tube-100k"])
-    parser.add_argument("--steps", type=int, default=24)
+    parser.add_argument("--steps", type=int, default=DRAG_STEPS)
     arguments = parser.parse_args(argv)
     for name in arguments.cases:
         if not name.startswith("tube-"):

@@ -96,6 +96,10 @@ EXTRA_PAIRS = [("project.update_arap", "project.update_naive")]
 TARGET_MIN_VERTICES = 50_000
 # ARAP's interactive shape after a drag: its energy over the converged one's (issue 12).
 INTERACTIVE_ENERGY_LIMIT = 1.5
+# The refinement (issue 12): the shown mesh at the converged shape within this
+# many seconds of the handles' stop, and no slice longer than a frame at 30 fps.
+REFINEMENT_LIMIT_S = 3.0
+SLICE_LIMIT_MS = 1000.0 / 30.0
 MEMORY_LIMIT_MB = 2048.0
 CONVERGENCE_LIMIT = 25
 
@@ -145,11 +149,14 @@ def growth(cases):
     return result
 
 
-def targets(cases, convergence, converged_solve=(), large_tier=None, *, interactive_shape=()):
+def targets(
+    cases, convergence, converged_solve=(), large_tier=None, *, interactive_shape=(), refinement=()
+):
     """Each target with its value per qualifying case and whether it is met.
 
     `large_tier` is the large tier's case (``--large``) or None; its targets are in seconds.
-    `interactive_shape` holds bench/interactive_shape.py's rows.
+    `interactive_shape` and `refinement` hold bench/interactive_shape.py's and
+    bench/refinement.py's rows.
     """
     result = []
     large = [case for case in cases if case["vertices"] >= TARGET_MIN_VERTICES]
@@ -206,6 +213,27 @@ def targets(cases, convergence, converged_solve=(), large_tier=None, *, interact
             INTERACTIVE_ENERGY_LIMIT,
             {row["case"]: row["energy_ratio"] for row in interactive_shape},
             "no interactive shape measured",
+        )
+    )
+    # The refinement, where the issue asks for it (at 10⁵ vertices; every tube from
+    # TARGET_MIN_VERTICES here): when the shown shape (its previews, then its result)
+    # came within 0.1% of the diagonal of the result, and the longest slice.
+    refined = [row for row in refinement if row["vertices"] >= TARGET_MIN_VERTICES]
+    missing = f"no refinement of a tube with ≥ {TARGET_MIN_VERTICES} vertices"
+    result.append(
+        _target(
+            f"ARAP refinement after a drag: shown within 0.1% of it ≤ {REFINEMENT_LIMIT_S:g} s",
+            REFINEMENT_LIMIT_S,
+            {row["case"]: row["shown_close_s"] for row in refined},
+            missing,
+        )
+    )
+    result.append(
+        _target(
+            f"ARAP refinement: longest slice ≤ {SLICE_LIMIT_MS:.1f} ms",
+            SLICE_LIMIT_MS,
+            {row["case"]: 1000 * row["longest_slice_s"] for row in refined},
+            missing,
         )
     )
     for name, phase, limit in LARGE_TARGETS:
@@ -434,6 +462,28 @@ def interactive_shape_table(result):
     return markdown_table(header, rows)
 
 
+def refinement_table(result):
+    rows = [
+        [
+            row["case"],
+            f"{row['vertices']:,}",
+            _seconds(row["drag_median_s"]),
+            _seconds(row["refine_s"]),
+            _seconds(row["shown_close_s"]),
+            f"{row['slices']} ({row['overrun_slices']} over)",
+            _seconds(row["longest_slice_s"]),
+            f"{row['iterations']} / {row['cg_iterations']}",
+            _seconds(row["cold_converged_s"]),
+        ]
+        for row in result.get("refinement", [])
+    ]
+    header = [
+        "case", "vertices", "drag step (median)", "refinement", "shown within 0.1% after",
+        "slices (over 1/30 s)", "longest slice", "Newton / CG it.", "cold converged solve",
+    ]  # fmt: skip
+    return markdown_table(header, rows)
+
+
 def _sampling(meta):
     counts = f"medians of {meta['repeats']} samples per phase, {meta['bind_repeats']} for binds"
     if "fast_repeats" in meta:  # absent from runs before fast phases were resampled
@@ -516,6 +566,14 @@ def render(result):
             "ARAP interactive shape after a drag, against the converged shape at its last pose"
             f" (target: E / E* ≤ {INTERACTIVE_ENERGY_LIMIT:g}):",
             interactive_shape_table(result),
+        ]
+    if result.get("refinement"):
+        parts += [
+            "",
+            "ARAP refinement after a drag of 24 interactive steps, in 1/30 s slices (target: the"
+            f" shown shape within 0.1% of the result ≤ {REFINEMENT_LIMIT_S:g} s, no slice over"
+            " 1/30 s):",
+            refinement_table(result),
         ]
     large = result.get("large")
     if large:

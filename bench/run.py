@@ -119,6 +119,22 @@ def interactive_shapes(options):
     return rows
 
 
+def refinements(options):
+    """ARAP's refinement after a drag on each tube (bench/refinement.py).
+
+    Imported here: it reads the Blender layer's slice and preview constants,
+    whose module imports ``bpy``, which nothing measured before needs.
+    """
+    from . import refinement
+
+    rows = []
+    for size in options.sizes:
+        case = meshes.tube(size)
+        log(f"refinement: {case.name}")
+        rows.append(refinement.measure(case, refinement.DRAG_STEPS))
+    return rows
+
+
 def warm_up(options):
     """Run every measured phase once on a tiny tube, untimed: imports and first-call costs paid."""
     case = meshes.tube(WARM_UP_SIZE)
@@ -280,10 +296,12 @@ def run(options):
         result["convergence"] = convergence.run(quick=options.quick)
         result["converged_solve"] = converged_solves(options)
         result["interactive_shape"] = interactive_shapes(options)
+        result["refinement"] = refinements(options)
     else:
         result["convergence"] = {"skipped": "--no-convergence"}
         result["converged_solve"] = []
         result["interactive_shape"] = []
+        result["refinement"] = []
     result["growth"] = report.growth(result["cases"])
     result["targets"] = report.targets(
         result["cases"],
@@ -291,5 +309,6 @@ def run(options):
         result["converged_solve"],
         result.get("large"),
         interactive_shape=result["interactive_shape"],
+        refinement=result["refinement"],
     )
     return result

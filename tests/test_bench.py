@@ -265,6 +265,39 @@ def test_interactive_shape_rows_compare_a_drag_with_the_converged_solve(run):
     assert "ARAP interactive shape after a drag" in printed
 
 
+def test_refinement_rows_follow_a_drag_to_its_converged_shape(run):
+    result, printed, _ = run
+    rows = result["refinement"]
+    assert [row["case"] for row in rows] == [case["name"] for case in result["cases"]]
+    for row in rows:
+        assert row["result"] == "refined" and row["slices"] >= 1
+        # The shown shape reaches the result at the latest when the result is written.
+        assert 0.0 < row["shown_close_s"] <= row["refine_s"]
+        assert row["distance_from_cold"] <= 10 * 1e-5  # both converged to the tolerance
+    by_name = {t["target"]: t for t in result["targets"]}
+    shown = by_name[
+        f"ARAP refinement after a drag: shown within 0.1% of it ≤ {report.REFINEMENT_LIMIT_S:g} s"
+    ]
+    slice_target = by_name[f"ARAP refinement: longest slice ≤ {report.SLICE_LIMIT_MS:.1f} ms"]
+    # The quick run's tubes are below the size the targets judge.
+    for target in (shown, slice_target):
+        assert target["values"] == {} and target["met"] is None
+    assert "ARAP refinement after a drag" in printed
+
+
+def test_refinement_targets_judge_the_tubes_from_the_target_size():
+    row = {"case": "tube-100k", "vertices": 100_149, "shown_close_s": 2.5, "longest_slice_s": 0.04}
+    small = dict(row, case="tube-10k", vertices=10_033, shown_close_s=99.0)
+    by_name = {t["target"]: t for t in report.targets([], {}, (), refinement=[small, row])}
+    shown = by_name[
+        f"ARAP refinement after a drag: shown within 0.1% of it ≤ {report.REFINEMENT_LIMIT_S:g} s"
+    ]
+    slice_target = by_name[f"ARAP refinement: longest slice ≤ {report.SLICE_LIMIT_MS:.1f} ms"]
+    assert shown["values"] == {"tube-100k": 2.5} and shown["met"] is True
+    assert slice_target["values"] == {"tube-100k": pytest.approx(40.0)}
+    assert slice_target["met"] is False
+
+
 def test_a_drags_poses_are_rigid_motions_of_the_handle_ending_at_the_motion():
     from bench import interactive_shape, meshes
 
