@@ -71,9 +71,10 @@ from .pieces import named
 _ACCEPT_ABOVE = 1e-4
 _SHRINK_BELOW, _SHRINK = 0.25, 0.25
 _GROW_ABOVE, _GROW = 0.75, 2.0
-# The first radius, in local/global steps: that step's length √(gᵀQ⁻¹g) is where
-# the model is sure to hold, and from it the radius only doubles; four lengths
-# save the first two doublings.
+# The first radius, in lengths of the local/global step √(gᵀQ⁻¹g) (a step that
+# never raises E: the global step minimizes an upper bound of it). From one
+# length the radius only doubles; four save the first two doublings, and a first
+# step that fails is backtracked.
 _FIRST_RADIUS = 4.0
 # A rejected step is backtracked along [Nocedal and Yuan 1998] before the
 # radius shrinks: at most this many shorter trials, each a local step with no

@@ -22,8 +22,8 @@ overwrite a newer one, and ``step`` refuses it. A stale or abandoned
 refinement is simply dropped.
 
 On the way, ``take_preview`` gives the latest iterate the solve kept: each of
-lower ARAP energy than the one before, with the handles at their targets and
-the anchors at rest, for a caller that shows the shape settling (the Blender
+lower ARAP energy than the one before, its constraints held as the result's are
+(hard ones exactly), for a caller that shows the shape settling (the Blender
 timer writes one every ``PREVIEW_SECONDS`` of its own).
 
 Inputs: the solver's generator of pieces returning the (u, 3) displacement,
