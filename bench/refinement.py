@@ -17,8 +17,8 @@ shape's largest vertex distance from the cold converged solve
 solve's time. Like the timer, it takes the solve's latest shape every
 ``PREVIEW_SECONDS`` of refinement (the Blender layer writes it: the mesh
 settles in view), and reports when the shown shape first came within
-``CLOSE`` of the diagonal of the refined one. Targets (issue 12): converged
-within 3 s at 100k, no slice over 1/30 s.
+``CLOSE`` of the diagonal of the refined one. Targets (issue 12, bench/report.py):
+the shown shape there within 3 s at 100k, no slice over 1/30 s.
 """
 
 import argparse
@@ -68,20 +68,21 @@ def measure(case, steps):
         return finished
 
     refinement.step = timed_step
-    slices, shown, shown_at = [], [], 0.0
+    slices, shown, shown_at, elapsed = [], [], 0.0, 0.0
     while True:
         start = time.perf_counter()
         finished = refinement.run(SLICE_SECONDS)
         slices.append(time.perf_counter() - start)
+        elapsed += slices[-1]
         if finished:
             break
-        if sum(slices) - shown_at >= PREVIEW_SECONDS:
+        if elapsed - shown_at >= PREVIEW_SECONDS:
             preview = refinement.take_preview()
             if preview is not None:
-                shown_at = sum(slices)
+                shown_at = elapsed
                 shown.append((shown_at, preview))
     refined, stats = refinement.positions, deformer.stats
-    shown.append((sum(slices), refined))
+    shown.append((elapsed, refined))
     close_at = next(
         at
         for at, shape in shown
@@ -99,8 +100,9 @@ def measure(case, steps):
     return {
         "case": case.name,
         "vertices": len(case.vertices),
+        "steps": steps,
         "drag_median_s": float(np.median(drag_seconds)),
-        "refine_s": float(sum(slices)),
+        "refine_s": elapsed,
         "shown_close_s": float(close_at),
         "previews": len(shown) - 1,
         "slices": len(slices),

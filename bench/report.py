@@ -97,7 +97,8 @@ TARGET_MIN_VERTICES = 50_000
 # ARAP's interactive shape after a drag: its energy over the converged one's (issue 12).
 INTERACTIVE_ENERGY_LIMIT = 1.5
 # The refinement (issue 12): the shown mesh at the converged shape within this
-# many seconds of the handles' stop, and no slice longer than a frame at 30 fps.
+# many seconds of the handles' stop, and no slice longer than a frame at 30 fps
+# (the Blender layer's SLICE_SECONDS, whose module imports bpy, which this one must not).
 REFINEMENT_LIMIT_S = 3.0
 SLICE_LIMIT_MS = 1000.0 / 30.0
 MEMORY_LIMIT_MB = 2048.0
@@ -568,11 +569,12 @@ def render(result):
             interactive_shape_table(result),
         ]
     if result.get("refinement"):
+        steps = sorted({row["steps"] for row in result["refinement"]})
         parts += [
             "",
-            "ARAP refinement after a drag of 24 interactive steps, in 1/30 s slices (target: the"
-            f" shown shape within 0.1% of the result ≤ {REFINEMENT_LIMIT_S:g} s, no slice over"
-            " 1/30 s):",
+            f"ARAP refinement after a drag of {'/'.join(map(str, steps))} interactive steps, in"
+            f" 1/30 s slices (target: the shown shape within 0.1% of the result ≤"
+            f" {REFINEMENT_LIMIT_S:g} s, no slice over 1/30 s):",
             refinement_table(result),
         ]
     large = result.get("large")

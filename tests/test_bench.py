@@ -266,11 +266,14 @@ def test_interactive_shape_rows_compare_a_drag_with_the_converged_solve(run):
 
 
 def test_refinement_rows_follow_a_drag_to_its_converged_shape(run):
+    from bench import refinement
+
     result, printed, _ = run
     rows = result["refinement"]
     assert [row["case"] for row in rows] == [case["name"] for case in result["cases"]]
     for row in rows:
         assert row["result"] == "refined" and row["slices"] >= 1
+        assert row["steps"] == refinement.DRAG_STEPS
         # The shown shape reaches the result at the latest when the result is written.
         assert 0.0 < row["shown_close_s"] <= row["refine_s"]
         assert row["distance_from_cold"] <= 10 * 1e-5  # both converged to the tolerance
@@ -282,7 +285,7 @@ def test_refinement_rows_follow_a_drag_to_its_converged_shape(run):
     # The quick run's tubes are below the size the targets judge.
     for target in (shown, slice_target):
         assert target["values"] == {} and target["met"] is None
-    assert "ARAP refinement after a drag" in printed
+    assert f"ARAP refinement after a drag of {refinement.DRAG_STEPS} interactive steps" in printed
 
 
 def test_refinement_targets_judge_the_tubes_from_the_target_size():
