@@ -185,6 +185,8 @@ class LAPLACE_OT_deform(_ObjectOperator, bpy.types.Operator):
         poses.check_handles(obj)
         poses.check_evaluated(obj)
         deltas, _ = poses.handle_deltas(obj)
+        values = setting_values(settings)
+        del values["drag_model"]  # Deform converges: there is no drag to model
         info = api.deform_object(
             obj,
             anchors=settings.anchor_group,
@@ -195,7 +197,7 @@ class LAPLACE_OT_deform(_ObjectOperator, bpy.types.Operator):
             roi=settings.roi_group or None,
             symmetry=settings.symmetry_axis if settings.symmetry else None,
             symmetry_tolerance=settings.symmetry_tolerance,
-            **setting_values(settings),
+            **values,
         )
         settings.bind_seconds = info["bind_seconds"]
         settings.solve_seconds = info["solve_seconds"]

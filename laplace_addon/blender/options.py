@@ -10,7 +10,8 @@ solver) unless a script chooses them. Together they are what Blender offers,
 from ..core.options import DeformOptions
 from . import preferences
 
-# Setting (and deform_object keyword) → DeformOptions field.
+# Setting (and deform_object keyword, but for drag_model: a one-shot deform
+# converges, it has no drag) → DeformOptions field.
 OPTION_OF_SETTING = {
     "method": "method",
     "weights": "weights",
@@ -19,6 +20,7 @@ OPTION_OF_SETTING = {
     "iterations": "max_iterations",
     "tolerance": "tolerance",
     "keep_negative_weights": "keep_negative_weights",
+    "drag_model": "drag_model",
 }
 # Options the add-on preferences hold, under the same names.
 PREFERRED = ("backend", "lse_solver")

@@ -179,6 +179,9 @@ class LAPLACE_PT_arap(_SidebarPanel, bpy.types.Panel):
         column = layout.column()
         column.prop(settings, "iterations")
         column.prop(settings, "tolerance")
+        drag = column.row()
+        drag.active = settings.constraints == "hard"
+        drag.prop(settings, "drag_model", expand=True)
         # A checkbox across the whole width: its label would not fit beside it.
         # Uniform weights are never negative: shown, but inactive.
         weights_row = layout.row()

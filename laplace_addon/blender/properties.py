@@ -3,7 +3,7 @@
 The names are the public scripting surface (``anchor_group``, ``roi_group``,
 ``handles`` with ``vertex_group`` and ``empty``, ``method``, ``weights``,
 ``constraints``, ``soft_weight``, ``iterations``, ``tolerance``,
-``keep_negative_weights``, ``symmetry``, ``symmetry_axis``, ``symmetry_tolerance``,
+``keep_negative_weights``, ``drag_model``, ``symmetry``, ``symmetry_axis``, ``symmetry_tolerance``,
 ``output``, ``distortion``, ``live``). The rest is state written by the
 operators: whether the object is bound, each handle's reference transform, and
 the numbers the panel shows.
@@ -16,7 +16,7 @@ means "not recorded"; Add Handle, Bind and Apply record them.
 import bpy
 
 from ..core import CONSTRAINTS, METHODS, WEIGHTS
-from ..core.options import SOFT_WEIGHT_RANGE, default
+from ..core.options import DRAG_MODELS, SOFT_WEIGHT_RANGE, default
 from ..core.symmetry import AXES, DEFAULT_TOLERANCE
 
 _METHOD_ITEMS = {
@@ -31,6 +31,20 @@ _WEIGHT_ITEMS = {
 _CONSTRAINT_ITEMS = {
     "hard": ("Hard", "Anchors and handles are met exactly"),
     "soft": ("Soft", "Anchors and handles are weighted penalties (see Soft Weight)"),
+}
+
+_DRAG_MODEL_ITEMS = {
+    "iterations": (
+        "Full",
+        "While dragging, ARAP iterations on the whole mesh: close to the converged shape, "
+        "slow on large meshes",
+    ),
+    "subspace": (
+        "Reduced",
+        "While dragging, a reduced model built at Bind (blended affine controls, rotation "
+        "clusters): fast whatever the mesh's size, but stiffer; the converged shape follows "
+        "once the handles stop",
+    ),
 }
 
 
@@ -137,6 +151,12 @@ class LaplaceDeformSettings(bpy.types.PropertyGroup):
             "move can then let the mesh slide away from its rest shape"
         ),
         default=False,
+    )
+    drag_model: bpy.props.EnumProperty(
+        name="Drag",
+        description="ARAP with hard constraints: the shape shown while a handle is dragged",
+        items=_enum_items(DRAG_MODELS, _DRAG_MODEL_ITEMS),
+        default=default("drag_model"),
     )
     symmetry: bpy.props.BoolProperty(
         name="Symmetry",

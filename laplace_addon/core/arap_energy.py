@@ -186,6 +186,21 @@ class ArapTerms:
         self._load_operator = self._covariance_operator.T.tocsr()[self.load_rows]
 
     @property
+    def covariance_operator(self):
+        """C (3·cells, n): the covariances' operator (``covariances``)."""
+        return self._covariance_operator
+
+    @property
+    def deformed_lengths(self):
+        """L₂ (n, n): Σ_a v′_aᵀ L₂ v′_a = Σ_ij w_ij ‖e′_ij‖² over the active cells."""
+        return self._deformed_lengths
+
+    @property
+    def rest_term(self):
+        """Σ_ij w_ij ‖e_ij‖² over the active cells: E's constant."""
+        return self._rest_term
+
+    @property
     def energy_scale(self):
         """Σ_ij |w_ij| ‖e_ij‖² at rest: the magnitude against which rounding is judged."""
         return abs(self._rest_term)

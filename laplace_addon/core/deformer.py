@@ -79,7 +79,10 @@ class DeformerStats:
     ``iterations`` are ``arap``'s Newton iterations of a converged solve or its
     L-BFGS iterations of an interactive one; ``converged`` whether the stopping
     rule held; ``last_step`` the last iteration's largest vertex move relative
-    to the bounding-box diagonal.
+    to the bounding-box diagonal. With ``drag_model="subspace"`` an interactive
+    deform's ``iterations`` and ``energy_history`` are the reduced model's
+    (arap_subspace.py), whose size ``subspace_controls`` and
+    ``subspace_clusters`` give (0 without it).
     """
 
     method: str
@@ -111,6 +114,8 @@ class DeformerStats:
     result: str = ""
     converged: bool = False
     last_step: float = 0.0
+    subspace_controls: int = 0
+    subspace_clusters: int = 0
 
     def as_dict(self):
         return dataclasses.asdict(self)
@@ -169,6 +174,12 @@ class LaplacianDeformer:
         iterative solve, warm-started from the previous one, 10–100× a
         back-substitution) or "auto" (iterative from 20,000 unknown vertices,
         unless `affine_groups` are given and their responses would not be kept)
+    drag_model : ``arap`` with hard constraints only, what ``deform(...,
+        interactive=True)`` returns: "iterations" (the default: L-BFGS
+        iterations at full size) or "subspace" (a reduced model built at bind,
+        arap_subspace.py: ~128 blended affine controls and ~512 rotation
+        clusters, each drag step a few products of their size whatever the
+        mesh's; its shape is further from the converged one)
 
     Raises
     ------
@@ -416,9 +427,10 @@ class LaplacianDeformer:
             a converged ``arap`` solve lands within its tolerance of the same
             minimum from either start
         interactive : ``arap`` only (the others ignore it): return a shape
-            fast enough for a drag instead of the converged one, today
+            fast enough for a drag instead of the converged one: by default
             ``methods.arap.INTERACTIVE_ITERATIONS`` L-BFGS iterations from the
-            warm start; ``stats.result`` says which was returned
+            warm start, with ``drag_model="subspace"`` the reduced model's
+            (arap_subspace.py); ``stats.result`` says which was returned
 
         Returns
         -------

@@ -25,6 +25,7 @@ WEIGHTS = ("cotangent", "uniform")
 CONSTRAINTS = ("hard", "soft")
 INITIAL_GUESSES = ("harmonic", "rest")
 LSE_SOLVERS = ("auto", "direct", "iterative")
+DRAG_MODELS = ("iterations", "subspace")
 
 # A soft constraint's penalty soft_weight² ‖v′ − u‖² sits beside the
 # row-normalized Laplacian's O(1) entries: far below this range the penalty no
@@ -74,6 +75,12 @@ class DeformOptions:
     )
     keep_negative_weights: bool = _option(
         False, "arap, cotangent: keep obtuse angles' negative weights as libigl does"
+    )
+    drag_model: str = _option(
+        "iterations",
+        "arap: a drag's interactive shape from full-size L-BFGS iterations, or from a reduced "
+        "model built at bind (subspace: far faster on large meshes, further from converged)",
+        DRAG_MODELS,
     )
 
     def __post_init__(self):
@@ -149,6 +156,7 @@ _RELEVANT_WHEN = {
     ),
     "scale_correction": lambda options: options.method == "lse",
     "lse_solver": lambda options: options.method == "lse",
+    "drag_model": lambda options: options.method == "arap" and options.constraints == "hard",
 }
 
 
@@ -192,6 +200,7 @@ OFFERED = {
         "tolerance",
         "lse_solver",
         "keep_negative_weights",
+        "drag_model",
     ),
 }
 

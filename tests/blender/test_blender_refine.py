@@ -272,3 +272,20 @@ def test_a_drag_from_the_bind_pose_starts_from_the_rest_shape_not_the_last_drag(
     # The same interactive shape as the first drag from the rest shape, not one
     # continued from the shape the engine held before the return.
     np.testing.assert_array_equal(positions(obj), first)
+
+
+def test_a_reduced_drag_is_refined_to_the_converged_shape(bound_strip, interactive, clock):
+    obj, empty = bound_strip
+    obj.laplace_deform.drag_model = "subspace"
+    drag(empty, 1.0)
+    # The changed setting rebound the object with the reduced model, which took the drag.
+    assert stats(obj).result == "interactive" and stats(obj).subspace_controls > 0
+    shown = positions(obj)
+    settle(clock)
+    refine_to_the_end(clock)
+    refined = positions(obj)
+    assert stats(obj).result == "refined" and stats(obj).converged
+    tolerance = obj.laplace_deform.tolerance * lifecycle.current_binding(obj).deformer.diagonal
+    cold = cold_converged(obj)
+    assert np.abs(refined - cold).max() <= 10 * tolerance
+    assert np.abs(shown - cold).max() > np.abs(refined - cold).max()

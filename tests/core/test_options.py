@@ -93,6 +93,7 @@ def _irrelevant_changes(options_):
         "keep_negative_weights": True,
         "scale_correction": False,
         "lse_solver": "iterative",
+        "drag_model": "subspace",
     }
     left_out = set(options_.as_dict()) - set(options_.relevant())
     assert left_out <= set(changed)
@@ -136,5 +137,7 @@ def test_relevant_keeps_what_the_method_uses():
     assert "lse_solver" in DeformOptions(method="lse").relevant()
     assert "soft_weight" in DeformOptions(constraints="soft").relevant()
     assert "keep_negative_weights" not in arap.replace(weights="uniform").relevant()
+    assert "drag_model" in arap.relevant()
+    assert "drag_model" not in arap.replace(constraints="soft").relevant()
     # A change that matters is seen.
     assert arap.replace(max_iterations=3).relevant() != arap.relevant()

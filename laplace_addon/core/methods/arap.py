@@ -43,6 +43,7 @@ from scipy.sparse.csgraph import connected_components
 
 from .. import arap_newton
 from ..arap_energy import ArapTerms, rest_stable_weights
+from ..arap_subspace import ArapSubspace
 from ..inner import inner
 from ..laplacian import laplacian_from_edges
 from ..lbfgs import Lbfgs
@@ -58,6 +59,9 @@ _SHORTEST_STEP = 1.0 / 64
 # What an interactive deform runs: L-BFGS iterations from the warm start, the
 # cost of the solve a drag had before the converged solve existed.
 INTERACTIVE_ITERATIONS = 10
+# ``drag_model="subspace"``: the reduced model's local/global iterations per deform
+# at most (each costs two products with its (3·clusters, 4·controls) matrix).
+SUBSPACE_ITERATIONS = 8
 # The converged solve's first phase: L-BFGS until an iteration lowers the energy
 # by less than this fraction of it, for at most this many iterations. Back-
 # substitutions (L-BFGS + Newton + CG iterations) against Newton from the start:
@@ -106,24 +110,70 @@ class ArapSolver:
         self.hessian = arap_newton.ReducedHessian(
             self.terms, self.system.matrix, problem.unknown, len(rest)
         )
+        self.subspace = None
+        if options.drag_model == "subspace" and options.constraints == "hard":
+            groups, count = self.handle_groups, int(self.handle_groups.max()) + 1
+            if problem.affine_groups is not None:
+                groups, count = problem.affine_groups, problem.affine_group_count
+            self.subspace = ArapSubspace(
+                rest,
+                edges,
+                problem.unknown,
+                problem.handles,
+                self.terms,
+                self.system,
+                groups,
+                count,
+            )
+            stats.subspace_controls = self.subspace.control_count
+            stats.subspace_clusters = self.subspace.cluster_count
         self.previous = None
+        self.previous_targets = None
 
     def reset(self):
         self.previous = None
+        self.previous_targets = None
 
     def deform(self, targets, warm_start=True, interactive=False):
         """The converged displacement, or with `interactive` INTERACTIVE_ITERATIONS'."""
         stats = self.stats
+        if interactive and self.subspace is not None:
+            return self._subspace_deform(targets, warm_start)
         state = self._start(targets, warm_start)
         if interactive:
             displacement, rotations, history = finished(self._lbfgs(state, INTERACTIVE_ITERATIONS))
             stats.iterations = len(history) - 1
             stats.result, stats.converged, stats.last_step = "interactive", False, 0.0
-            self.previous = (displacement, rotations)
+            self.previous, self.previous_targets = (displacement, rotations), targets
             stats.energy_history, stats.energy = history, history[-1]
             return displacement
         result = finished(self._converging(state, self.hessian))
-        return self._keep(result, "converged")
+        return self._keep(result, "converged", targets)
+
+    def _subspace_deform(self, targets, warm_start):
+        """The reduced model's shape (arap_subspace.py), its drag begun at the last result.
+
+        A drag continues while the last result is the model's own; any other (a
+        converged or refined one, a reset) starts a new one there.
+        """
+        subspace, stats = self.subspace, self.stats
+        drag = subspace.state
+        if not warm_start or self.previous is None:
+            problem = self.problem
+            drag = subspace.start(problem.rest[problem.handles], problem.rest.copy())
+        elif drag is None or drag.result is not self.previous:
+            displacement, rotations = self.previous
+            positions = self._positions(self.previous_targets, displacement)
+            drag = subspace.start(self.previous_targets, positions, rotations)
+        displacement, rotations = subspace.solve(targets, SUBSPACE_ITERATIONS)
+        self.previous, self.previous_targets = (displacement, rotations), targets
+        drag.result = self.previous
+        history = drag.history
+        stats.iterations = len(history) - 1
+        stats.result, stats.converged, stats.last_step = "interactive", False, 0.0
+        # The reduced energy (E_c − τ·q): the model's, not E; the refinement evaluates E.
+        stats.energy_history, stats.energy = history, history[-1]
+        return displacement
 
     def refinement(self, targets, accepted=None):
         """The converged solve continued from the last result, in pieces: a generator.
@@ -142,15 +192,15 @@ class ArapSolver:
             self.terms, self.system.matrix, self.problem.unknown, len(self.problem.rest)
         )
         result = yield from self._converging(state, hessian, accepted=accepted)
-        return self._keep(result, "refined")
+        return self._keep(result, "refined", targets)
 
-    def _keep(self, result, name):
+    def _keep(self, result, name, targets):
         """Record a ``NewtonResult`` as the warm start and in ``stats``: its displacement."""
         stats = self.stats
         stats.iterations, stats.cg_iterations = result.iterations, result.cg_iterations
         stats.converged, stats.last_step = result.converged, result.last_step
         stats.result = name if result.converged else "capped"
-        self.previous = (result.displacement, result.rotations)
+        self.previous, self.previous_targets = (result.displacement, result.rotations), targets
         stats.energy_history, stats.energy = result.history, result.history[-1]
         return result.displacement
 

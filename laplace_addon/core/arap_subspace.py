@@ -1,0 +1,406 @@
+"""ARAP reduced onto a skinning subspace with rotation clusters, for a drag's frames.
+
+After Jacobson, Baran, Kavan, Popović and Sorkine, "Fast Automatic Skinning
+Transformations" (SIGGRAPH 2012), with the handles exact and the model
+consistent with wherever the drag starts. The unknowns move as
+
+    x_u = b_u + Ũ q,        Ũ_i,(c,k) = w_c(i) x̂_ci,k,   x̂_ci = ((p_i − p_c)/ρ, 1)
+
+the base b (the shape the drag started from, plus the harmonic response of
+the ARAP Laplacian to the handles' affine motion since, which keeps every
+handle exactly on its target) displaced by m affine maps q_c (4 × 3 each)
+blended with smooth, local weights w_c: a partition of unity over the
+unknowns, so that any affine map of a region is in the span. Each of
+``cluster_count`` clusters of cells shares one rotation R_k:
+
+    E_c(q, R) = Σ_k Σ_{i ∈ k} Σ_j w_ij ‖(x_i − x_j) − R_k (p_i − p_j)‖²
+              = Σ_a x_aᵀ L₂ x_a + const − 2 Σ_k tr(R_kᵀ S_k),   S_k = K_k q + s_k
+
+with L₂ the deformed-length Laplacian (arap_energy.py) and S_k the cluster's
+covariance, linear in q through a dense (3·clusters, 4m) matrix K formed at
+bind. A local step is an SVD-free closest rotation per cluster, a global step
+a back-substitution with the dense 4m × 4m Gram matrix Ũᵀ L₂ Ũ: an iteration
+costs two products with K, nothing of the mesh's size.
+
+Consistency (a full-approximation correction, as in multigrid): the clusters
+make E_c stiffer than the full energy E, so the model alone would pull a
+converged shape off its minimum the moment a drag begins. At the start, the
+linear term τ·q with τ = ∇_q E_c(0) − Ũᵀ∇E(b) is subtracted, so that the model's
+gradient there is the full one's along the subspace: a converged start stays
+put, an unconverged one keeps descending the full energy in the subspace's
+directions, and what the model adds is its response to the handles' motion.
+
+Weights: m controls by farthest-point sampling over the unknowns; w_c is
+Wendland's C² kernel (1 − t)⁴(4t + 1) of the graph (edge-length) distance to
+control c over a radius of ``_SUPPORT`` times the sampling's spacing, the
+kernels normalized to sum to one at every unknown. Clusters: the Voronoi cells,
+in graph distance, of ``cluster_count`` farthest points.
+
+Inputs (``ArapSubspace``): the rest positions (n, 3), the roles, the bind's
+``ArapTerms``, its factored ``ReducedSystem`` of the Laplacian (u, u) and the
+handle groups (h,) whose affine motions the base follows exactly; ``solve``
+takes the (h, 3) targets and returns the (u, 3) displacement and the cells'
+(9, cells) rotations (each its cluster's).
+"""
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components, dijkstra
+
+from .affine import motion_basis
+from .rotations import closest_rotation_components
+from .scatter import scatter_sum
+
+CONTROLS = 128
+CLUSTERS = 512
+# A control's kernel reaches this many times the sampling's spacing (the
+# largest distance from a sample to its nearest control): every unknown is
+# then covered by one to a few controls, and neighbours overlap smoothly.
+_SUPPORT = 2.5
+# Farthest points are drawn from at most this many of the unknowns: the spacing
+# it leaves is that of the mesh's extent, not of its resolution.
+_CANDIDATES = 8_000
+# Kernels below this share of a vertex's largest are dropped (a sparser Ũ).
+_NEGLIGIBLE = 1e-3
+# Eigenvalues of the Gram matrix below this share of its largest are its null space.
+_NULL = 1e-12
+# A handle motion farther than this (relative to the diagonal) from its
+# groups' affine maps gets its harmonic response solved instead of fitted.
+_AFFINE_RESIDUAL = 1e-12
+
+
+def farthest_points(points, count):
+    """Indices of `count` farthest points of `points` (k, 3), the first the most central.
+
+    Also returns the spacings, (count,): entry j is the largest distance from a
+    point to its nearest of the first j + 1 chosen.
+    """
+    count = min(count, len(points))
+    chosen = np.empty(count, dtype=np.int64)
+    spacings = np.empty(count)
+    chosen[0] = np.argmin(((points - points.mean(axis=0)) ** 2).sum(axis=1))
+    nearest = ((points - points[chosen[0]]) ** 2).sum(axis=1)
+    for index in range(1, count):
+        chosen[index] = np.argmax(nearest)
+        spacings[index - 1] = nearest[chosen[index]]
+        np.minimum(nearest, ((points - points[chosen[index]]) ** 2).sum(axis=1), out=nearest)
+    spacings[count - 1] = nearest.max()
+    return chosen, np.sqrt(spacings)
+
+
+def edge_length_graph(rest, edges):
+    lengths = np.linalg.norm(rest[edges[:, 0]] - rest[edges[:, 1]], axis=1)
+    count = len(rest)
+    graph = sp.coo_matrix((lengths, (edges[:, 0], edges[:, 1])), shape=(count, count))
+    return (graph + graph.T).tocsr()
+
+
+def kernel_weights(graph, controls, radius, rows, chunk=16):
+    """(len(rows), m) CSR partition-of-unity weights: Wendland kernels of the graph distance.
+
+    A row no kernel reaches takes its nearest control's (graph distance) whole.
+    """
+    row_of = np.full(graph.shape[0], -1, dtype=np.int64)
+    row_of[rows] = np.arange(len(rows))
+    entries_rows, entries_columns, entries_values = [], [], []
+    for first in range(0, len(controls), chunk):
+        block = controls[first : first + chunk]
+        distances = dijkstra(graph, indices=block, limit=radius)
+        local, vertex = np.nonzero(np.isfinite(distances))
+        keep = row_of[vertex] >= 0
+        local, vertex = local[keep], vertex[keep]
+        t = distances[local, vertex] / radius
+        entries_rows.append(row_of[vertex])
+        entries_columns.append(first + local)
+        entries_values.append((1.0 - t) ** 4 * (4.0 * t + 1.0))
+    shape = (len(rows), len(controls))
+    kernels = sp.csr_matrix(
+        (
+            np.concatenate(entries_values),
+            (np.concatenate(entries_rows), np.concatenate(entries_columns)),
+        ),
+        shape=shape,
+    )
+    largest = kernels.max(axis=1).toarray().ravel()
+    uncovered = np.flatnonzero(largest == 0)
+    if len(uncovered):
+        _, _, sources = dijkstra(graph, indices=controls, min_only=True, return_predecessors=True)
+        source_control = np.full(graph.shape[0], -1, dtype=np.int64)
+        source_control[controls] = np.arange(len(controls))
+        reached = sources[rows[uncovered]] >= 0
+        patch = sp.csr_matrix(
+            (
+                np.ones(reached.sum()),
+                (uncovered[reached], source_control[sources[rows[uncovered[reached]]]]),
+            ),
+            shape=shape,
+        )
+        kernels = kernels + patch
+        largest = kernels.max(axis=1).toarray().ravel()
+    kernels = kernels.tocoo()
+    keep = kernels.data >= _NEGLIGIBLE * largest[kernels.row]
+    kernels = sp.csr_matrix(
+        (kernels.data[keep], (kernels.row[keep], kernels.col[keep])), shape=shape
+    )
+    totals = np.asarray(kernels.sum(axis=1)).ravel()
+    totals[totals == 0] = 1.0
+    return sp.diags(1.0 / totals) @ kernels
+
+
+def cluster_labels(graph, seeds, vertices):
+    """The nearest seed (graph distance) of each of `vertices`; unreached ones by component."""
+    _, _, sources = dijkstra(graph, indices=seeds, min_only=True, return_predecessors=True)
+    seed_of = np.full(graph.shape[0], -1, dtype=np.int64)
+    seed_of[seeds] = np.arange(len(seeds))
+    labels = seed_of[np.maximum(sources[vertices], 0)]
+    unreached = sources[vertices] < 0
+    if unreached.any():
+        _, components = connected_components(graph, directed=False)
+        _, extra = np.unique(components[vertices[unreached]], return_inverse=True)
+        labels[unreached] = len(seeds) + extra
+    _, labels = np.unique(labels, return_inverse=True)
+    return labels
+
+
+class ArapSubspace:
+    """The reduced model of a bind (module docstring); ``solve`` runs a drag's frames."""
+
+    def __init__(
+        self,
+        rest,
+        edges,
+        unknown,
+        handles,
+        terms,
+        system,
+        groups,
+        group_count,
+        controls=CONTROLS,
+        clusters=CLUSTERS,
+    ):
+        self.rest, self.unknown, self.handles = rest, unknown, handles
+        self.terms, self.system = terms, system
+        self.groups, self.group_count = groups, group_count
+        vertex_count = len(rest)
+        graph = edge_length_graph(rest, edges)
+
+        # Controls: farthest points of (a sample of) the unknowns; clusters: of the
+        # active cells' vertices, which every cluster's rotation serves.
+        rng = np.random.default_rng(0)  # the same model at every bind
+        candidates = _sample(unknown, rng)
+        order, spacings = farthest_points(rest[candidates], controls)
+        control_vertices = candidates[order]
+        self.control_count = len(control_vertices)
+        spacing = max(float(spacings[-1]), 1e-12)
+        weights = kernel_weights(graph, control_vertices, _SUPPORT * spacing, unknown)
+        self.basis = self._skinning_basis(weights, control_vertices, spacing)
+
+        active = terms.active
+        seeds = _sample(active, rng)
+        seeds = seeds[farthest_points(rest[seeds], clusters)[0]]
+        labels = cluster_labels(graph, seeds, active)
+        self.cell_clusters = labels
+        self.cluster_count = int(labels.max()) + 1
+        cells = len(active)
+        pooling = sp.csr_matrix(
+            (np.ones(cells), (labels, np.arange(cells))), shape=(self.cluster_count, cells)
+        )
+        # G: the cells' covariance operator summed per cluster (component-major rows).
+        self.covariance_operator = (
+            sp.kron(sp.identity(3), pooling, format="csr") @ terms.covariance_operator
+        ).tocsr()
+        full_basis = self._on_unknowns(self.basis)
+        self.covariance_basis = (self.covariance_operator @ full_basis).toarray()
+
+        # The handles' affine motions and their harmonic responses on the unknowns.
+        handle_rest = rest[handles]
+        self.motion_basis = motion_basis(handle_rest, groups, group_count, 1)
+        responses = system.solve(self.motion_basis.toarray())
+        self.responses = np.asarray(responses)
+        motion_full = sp.vstack([sp.csr_matrix(self.responses), sp.csr_matrix(self.motion_basis)])
+        rows = np.concatenate([unknown, handles])
+        motion_full = sp.csr_matrix(
+            (motion_full.tocoo().data, (rows[motion_full.tocoo().row], motion_full.tocoo().col)),
+            shape=(vertex_count, 4 * group_count),
+        )
+        self.covariance_motion = (self.covariance_operator @ motion_full).toarray()
+        lengths = terms.deformed_lengths
+        lengths_basis = lengths @ full_basis
+        self.gram = (full_basis.T @ lengths_basis).toarray()
+        self.gram_motion = (full_basis.T @ (lengths @ motion_full)).toarray()  # (4m, 4g)
+        self.motion_gram = (motion_full.T @ (lengths @ motion_full)).toarray()  # (4g, 4g)
+        self._full_basis, self._motion_full, self._lengths = full_basis, motion_full, lengths
+        # Γ⁺ by eigenvalues: a control over a flat or straight region has affine
+        # columns that move nothing (Ũv = 0), along which every right-hand side vanishes.
+        eigenvalues, eigenvectors = np.linalg.eigh(self.gram)
+        kept = eigenvalues > _NULL * eigenvalues.max()
+        self.gram_inverse = (eigenvectors[:, kept] / eigenvalues[kept]) @ eigenvectors[:, kept].T
+        self._covariance_basis_t = np.ascontiguousarray(self.covariance_basis.T)
+        self.covariance_basis = np.asfortranarray(self.covariance_basis)
+        # Each group's affine fit: (4, 4) inverse normal matrices of its handles' x̃.
+        homogeneous = np.hstack([handle_rest, np.ones((len(handles), 1))])
+        normal = scatter_sum(groups, homogeneous[:, :, None] * homogeneous[:, None, :], group_count)
+        self._fit = np.linalg.pinv(normal)
+        self._homogeneous = homogeneous
+        self.state = None
+
+    def _skinning_basis(self, weights, control_vertices, spacing):
+        """Ũ (u, 4m) CSR: w_c(i) x̂_ci,k at column 4c + k."""
+        weights = weights.tocoo()
+        local = (
+            self.rest[self.unknown[weights.row]] - self.rest[control_vertices[weights.col]]
+        ) / spacing
+        values = np.hstack([local, np.ones((len(local), 1))]) * weights.data[:, None]
+        rows = np.repeat(weights.row, 4)
+        columns = (4 * weights.col[:, None] + np.arange(4)).ravel()
+        return sp.csr_matrix(
+            (values.ravel(), (rows, columns)), shape=(len(self.unknown), 4 * len(control_vertices))
+        )
+
+    def _on_unknowns(self, matrix):
+        """A (u, c) sparse matrix as (n, c), zero outside the unknowns' rows."""
+        coo = matrix.tocoo()
+        return sp.csr_matrix(
+            (coo.data, (self.unknown[coo.row], coo.col)), shape=(len(self.rest), matrix.shape[1])
+        )
+
+    # A drag ----------------------------------------------------------------
+
+    def start(self, targets, positions, rotations=None):
+        """Begin a drag at `positions` (n, 3), the handles at `targets` (h, 3).
+
+        `rotations` (9, cells) are the full local step's at `positions` when at
+        hand (the last result's), else None (the rest shape's, the identity).
+        """
+        terms = self.terms
+        if rotations is None:
+            rotations = np.repeat(np.eye(3).reshape(9, 1), len(terms.active), axis=1)
+        state = _Drag()
+        state.targets = targets.copy()
+        state.base = positions[self.unknown].copy()
+        lengths_base = self._lengths @ positions
+        state.covariances = self.covariance_operator @ positions
+        state.linear = self._full_basis.T @ lengths_base
+        state.motion_linear = self._motion_full.T @ lengths_base
+        state.quadratic = float(np.einsum("na,na->", positions, lengths_base))
+        cluster_rotations = closest_rotation_components(_components(state.covariances))
+        loads = np.zeros_like(positions)
+        loads[terms.load_rows] = terms.loads(rotations)
+        # τ = ∇_q E_c(0) − Ũᵀ∇E(b); the 2 L₂ b terms of both gradients cancel.
+        state.correction = 2.0 * (
+            self._full_basis.T @ loads - self._covariance_basis_t @ _rows(cluster_rotations)
+        )
+        state.coefficients = np.zeros((self.basis.shape[1], 3))
+        state.rotations = cluster_rotations
+        self.state = state
+        return state
+
+    def solve(self, targets, iterations, stall=1e-6):
+        """The drag's next frame: (u, 3) displacement and the cells' (9, cells) rotations.
+
+        Moves the base with the handles (``_follow``), then runs at most
+        `iterations` local/global iterations of the reduced energy from the last
+        frame's coefficients, stopping once one lowers it by less than `stall` of
+        it. ``state.history`` holds the frame's reduced energies.
+        """
+        state = self.state
+        self._follow(targets)
+        coefficients, rotations = state.coefficients, state.rotations
+        gram_coefficients = self.gram @ coefficients
+        history = []
+        while True:
+            covariances = state.covariances + self.covariance_basis @ coefficients
+            components = _components(covariances)
+            rotations = closest_rotation_components(components, rotations)
+            energy = (
+                state.quadratic
+                + self.terms.rest_term
+                + np.einsum(
+                    "ka,ka->",
+                    coefficients,
+                    2.0 * state.linear + gram_coefficients - state.correction,
+                )
+                - 2.0 * np.einsum("kn,kn->", rotations, components)
+            )
+            stalled = bool(history) and history[-1] - energy < stall * abs(energy)
+            history.append(float(energy))
+            if stalled or len(history) > iterations:
+                break
+            gram_coefficients = (
+                self._covariance_basis_t @ _rows(rotations) - state.linear + 0.5 * state.correction
+            )
+            coefficients = self.gram_inverse @ gram_coefficients
+        state.coefficients, state.rotations, state.history = coefficients, rotations, history
+        positions = state.base + self.basis @ coefficients
+        return positions - self.rest[self.unknown], rotations[:, self.cell_clusters]
+
+    def _follow(self, targets):
+        """Move the base with the handles: by their groups' affine motion, or solved."""
+        state = self.state
+        moved = targets - state.targets
+        if not moved.any():
+            return
+        fitted = np.einsum(
+            "gkl,gla->gka",
+            self._fit,
+            scatter_sum(
+                self.groups, self._homogeneous[:, :, None] * moved[:, None, :], self.group_count
+            ),
+        ).reshape(-1, 3)
+        residual = moved - self.motion_basis @ fitted
+        scale = max(float(np.abs(moved).max()), 1e-300)
+        if np.abs(residual).max() <= _AFFINE_RESIDUAL * max(scale, 1.0):
+            state.base += self.responses @ fitted
+            state.covariances += self.covariance_motion @ fitted
+            state.linear += self.gram_motion @ fitted
+            state.quadratic += 2.0 * np.einsum("ka,ka->", fitted, state.motion_linear) + np.einsum(
+                "ka,ka->", fitted, self.motion_gram @ fitted
+            )
+            state.motion_linear += self.motion_gram @ fitted
+        else:
+            field = np.zeros_like(self.rest)
+            field[self.handles] = moved
+            field[self.unknown] = self.system.solve(moved)
+            lengths_field = self._lengths @ field
+            base = self._positions(state)
+            state.quadratic += 2.0 * np.einsum("na,na->", base, lengths_field) + np.einsum(
+                "na,na->", field, lengths_field
+            )
+            state.base += field[self.unknown]
+            state.covariances += self.covariance_operator @ field
+            state.linear += self._full_basis.T @ lengths_field
+            state.motion_linear += self._motion_full.T @ lengths_field
+        state.targets = targets.copy()
+
+    def _positions(self, state):
+        positions = self.rest.copy()
+        positions[self.handles] = state.targets
+        positions[self.unknown] = state.base
+        return positions
+
+
+def _sample(vertices, rng):
+    """At most _CANDIDATES of `vertices`, sorted."""
+    if len(vertices) <= _CANDIDATES:
+        return vertices
+    return np.sort(rng.choice(vertices, _CANDIDATES, replace=False))
+
+
+class _Drag:
+    """A drag's state: the base, its products, τ, and the last frame's q and R.
+
+    ``result`` is for the caller: what it returned from the last frame (arap.py
+    tells a drag it continues from one it must begin anew).
+    """
+
+    result = None
+
+
+def _components(covariances):
+    """(3·clusters, 3) covariance columns as (9, clusters) component-major (row 3a + b: S_ab)."""
+    return np.ascontiguousarray(covariances.T).reshape(9, -1)
+
+
+def _rows(rotations):
+    """(9, clusters) component-major rotations as (3·clusters, 3): column a is R's row a."""
+    return np.ascontiguousarray(rotations.reshape(3, -1).T)

@@ -1,0 +1,163 @@
+"""The reduced ARAP model for drags (core/arap_subspace.py, drag_model="subspace")."""
+
+import numpy as np
+import pytest
+
+from laplace_addon.core import LaplacianDeformer
+from laplace_addon.core.arap_subspace import ArapSubspace
+from tests.meshes import diagonal, tube, twisted_targets
+
+
+def drag_poses(vertices, handles, steps=6, degrees=90.0, shift=(0.5, 0.0, -0.5)):
+    """The handles' targets along a drag: turned and shifted a share more each step."""
+    for step in range(1, steps + 1):
+        share = step / steps
+        yield twisted_targets(vertices, handles, share * degrees, share * np.asarray(shift))
+
+
+def subspace_deformer(small_tube, **options):
+    vertices, faces, anchors, handles = small_tube
+    return LaplacianDeformer(
+        vertices, faces, anchors, handles, method="arap", drag_model="subspace", **options
+    )
+
+
+def full_model(deformer):
+    """Every unknown a control and every cell a cluster: the reduced model spans all of ARAP."""
+    solver = deformer._solver
+    problem = solver.problem
+    return solver, ArapSubspace(
+        problem.rest,
+        problem.edges,
+        problem.unknown,
+        problem.handles,
+        solver.terms,
+        solver.system,
+        solver.handle_groups,
+        int(solver.handle_groups.max()) + 1,
+        controls=len(problem.unknown),
+        clusters=len(solver.terms.active),
+    )
+
+
+def test_every_vertex_a_control_is_full_arap(small_tube):
+    vertices, _, _, handles = small_tube
+    deformer = subspace_deformer(small_tube, tolerance=1e-9, max_iterations=500)
+    solver, model = full_model(deformer)
+    assert model.control_count == len(solver.problem.unknown)
+    assert model.cluster_count == len(solver.terms.active)
+    targets = twisted_targets(vertices, handles, degrees=60)
+    local = (targets - deformer._origin) / deformer._unit
+    problem = solver.problem
+    model.start(problem.rest[problem.handles], problem.rest.copy())
+    displacement, rotations = model.solve(local, 3)
+    # From rest τ = 0 and each cell its own cluster: the reduced energy is E itself.
+    positions = solver._positions(local, displacement)
+    energy = solver.terms.energy(positions, solver.terms.loads(rotations))
+    assert model.state.history[-1] == pytest.approx(energy, rel=1e-9)
+    # Its local/global iterations are ARAP's: they reach the full minimum.
+    for _ in range(40):
+        displacement, rotations = model.solve(local, 50)
+    converged = deformer.deform(targets)
+    reduced = deformer.rest.copy()
+    reduced[deformer.unknown] += deformer._unit * displacement
+    reduced[deformer.handles] = targets
+    assert np.abs(reduced - converged).max() < 1e-4 * diagonal(vertices)
+
+
+def test_the_reduced_energy_never_increases(small_tube):
+    vertices, _, _, handles = small_tube
+    deformer = subspace_deformer(small_tube)
+    for targets in drag_poses(vertices, handles):
+        deformer.deform(targets, interactive=True)
+        history = np.asarray(deformer.stats.energy_history)
+        assert len(history) >= 2
+        assert np.all(np.diff(history) <= 1e-12 * np.abs(history).max())
+        assert deformer.stats.result == "interactive"
+
+
+def test_constraints_are_exact_and_the_shape_bends(small_tube):
+    vertices, _faces, anchors, handles = small_tube
+    deformer = subspace_deformer(small_tube)
+    for targets in drag_poses(vertices, handles):
+        positions = deformer.deform(targets, interactive=True)
+    assert np.abs(positions[handles] - targets).max() < 1e-12
+    assert np.array_equal(positions[anchors], vertices[anchors])
+    # Better than the handles' harmonic response alone (the naive shape's ARAP energy).
+    solver = deformer._solver
+    local = (targets - deformer._origin) / deformer._unit
+    reduced_energy = solver._local_step(local, *solver.previous, 1e-12)[1]
+    harmonic = solver.system.solve(local - solver.problem.rest[handles])
+    harmonic_energy = solver._local_step(local, harmonic, None, 1e-12)[1]
+    assert reduced_energy < 0.8 * harmonic_energy
+    assert deformer.stats.subspace_controls > 0 and deformer.stats.subspace_clusters > 0
+
+
+def test_a_drag_from_a_converged_shape_starts_where_it_is(small_tube):
+    vertices, _, _, handles = small_tube
+    deformer = subspace_deformer(small_tube)
+    targets = twisted_targets(vertices, handles, degrees=60)
+    converged = deformer.deform(targets)
+    still = deformer.deform(targets, interactive=True)
+    assert np.abs(still - converged).max() < 1e-6 * diagonal(vertices)
+    # A move continues from it, and a move back returns near it.
+    deformer.deform(twisted_targets(vertices, handles, degrees=70), interactive=True)
+    back = deformer.deform(targets, interactive=True)
+    assert np.abs(back - converged).max() < 1e-2 * diagonal(vertices)
+
+
+def test_non_affine_targets_are_still_met_exactly(small_tube):
+    vertices, _, _, handles = small_tube
+    deformer = subspace_deformer(small_tube)
+    targets = twisted_targets(vertices, handles, degrees=30)
+    targets[0] += [0.2, -0.1, 0.3]  # one handle vertex pulled off its ring's rigid motion
+    positions = deformer.deform(targets, interactive=True)
+    assert np.abs(positions[handles] - targets).max() < 1e-12
+    history = np.asarray(deformer.stats.energy_history)
+    assert np.all(np.diff(history) <= 1e-12 * np.abs(history).max())
+
+
+def test_refinement_converges_from_the_reduced_shape(small_tube):
+    vertices, _, _, handles = small_tube
+    deformer = subspace_deformer(small_tube, tolerance=1e-7)
+    for targets in drag_poses(vertices, handles):
+        deformer.deform(targets, interactive=True)
+    refinement = deformer.refinement()
+    while not refinement.step():
+        pass
+    assert deformer.stats.result == "refined"
+    cold = LaplacianDeformer(*small_tube, method="arap", tolerance=1e-7).deform(targets)
+    assert np.abs(refinement.positions - cold).max() < 1e-4 * diagonal(vertices)
+
+
+def test_affine_groups_drive_the_model(small_tube):
+    vertices, _faces, _anchors, handles = small_tube
+    deformer = subspace_deformer(small_tube, affine_groups=np.zeros(len(handles), dtype=int))
+    turn = np.eye(4)
+    turn[:3, :3] = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+    positions = deformer.deform_affine(turn[None], interactive=True)
+    assert deformer.stats.result == "interactive"
+    assert np.abs(positions[handles] - vertices[handles] @ turn[:3, :3].T).max() < 1e-12
+
+
+def test_soft_constraints_keep_the_iterations(small_tube):
+    deformer = subspace_deformer(small_tube, constraints="soft")
+    assert deformer.stats.subspace_controls == 0
+    assert not deformer.options.relevant().get("drag_model")
+
+
+def test_the_model_is_the_same_at_every_bind():
+    vertices, faces, index = tube(rings=60, segments=20, height=12.0)
+    first, second = (
+        LaplacianDeformer(vertices, faces, index[0], index[-1], drag_model="subspace")
+        for _ in range(2)
+    )
+    targets = twisted_targets(vertices, index[-1], degrees=45)
+    assert np.array_equal(
+        first.deform(targets, interactive=True), second.deform(targets, interactive=True)
+    )
+
+
+def test_unknown_drag_model_is_refused(small_tube):
+    with pytest.raises(ValueError, match="drag_model"):
+        LaplacianDeformer(*small_tube, method="arap", drag_model="fast")
