@@ -1,6 +1,7 @@
 """ARAP's interactive shape: a drag's shape against the converged one, in distance and energy.
 
     python -m bench.interactive_shape [tube-20k bar cactus cylinder plane igea ...]
+        [--drag-model iterations subspace]
 
 Each case is dragged as the viewport drags it: its handle's motion in DRAG_STEPS
 evenly spaced poses (the rotation about the handle's centroid by an even share of
@@ -22,7 +23,7 @@ import time
 
 import numpy as np
 
-from laplace_addon.core import LaplacianDeformer
+from laplace_addon.core import LaplacianDeformer, options
 from laplace_addon.core.rotations import rotation_from_vector, vector_from_rotation
 from laplace_addon.io import transforms
 
@@ -90,14 +91,18 @@ def exact_energy(deformer, targets):
     return solver._local_step(local_targets, displacement, rotations, _EXACT_ROTATIONS)[1]
 
 
-def measure(case, steps=DRAG_STEPS):
+def measure(case, steps=DRAG_STEPS, drag_model="iterations"):
     """The drag's interactive shape against the converged one at its last pose.
+
+    `drag_model` is the deformer's option: what an interactive deform runs.
 
     Returns a dict: case, vertices, steps, step_median_s (an interactive step's
     median time), distance (largest vertex distance / diagonal), energy_ratio
     (E/E*), result (the interactive solve's ``stats.result``).
     """
-    deformer = LaplacianDeformer(case.vertices, case.triangles, case.fixed, case.handle)
+    deformer = LaplacianDeformer(
+        case.vertices, case.triangles, case.fixed, case.handle, drag_model=drag_model
+    )
     seconds = []
     for targets in poses(case, steps):
         start = time.perf_counter()
@@ -116,6 +121,7 @@ def measure(case, steps=DRAG_STEPS):
         "distance": float(distance),
         "energy_ratio": float(interactive_energy / converged_energy),
         "result": result,
+        "drag_model": drag_model,
     }
 
 
@@ -123,15 +129,20 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("cases", nargs="*", default=["tube-50k", "tube-100k", *BOTSCH_SORKINE])
     parser.add_argument("--steps", type=int, default=DRAG_STEPS)
+    parser.add_argument(
+        "--drag-model", nargs="+", default=["iterations"], choices=options.DRAG_MODELS
+    )
     args = parser.parse_args(argv)
-    print(f"{'case':<12} {'vertices':>9} {'step':>9} {'distance':>9} {'E/E*':>7}")
+    print(f"{'case':<12} {'model':<11} {'vertices':>9} {'step':>9} {'distance':>9} {'E/E*':>7}")
     for case in cases(args.cases):
-        row = measure(case, args.steps)
-        print(
-            f"{row['case']:<12} {row['vertices']:>9,} {1000 * row['step_median_s']:>7.1f}ms "
-            f"{100 * row['distance']:>8.3f}% {row['energy_ratio']:>7.3f}",
-            flush=True,
-        )
+        for drag_model in args.drag_model:
+            row = measure(case, args.steps, drag_model)
+            print(
+                f"{row['case']:<12} {drag_model:<11} {row['vertices']:>9,} "
+                f"{1000 * row['step_median_s']:>7.1f}ms "
+                f"{100 * row['distance']:>8.3f}% {row['energy_ratio']:>7.3f}",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

@@ -97,8 +97,10 @@ class LiveUpdate:
     """
 
     def __init__(self, case, method):
+        """`method` is the engine's, or "subspace": arap with the reduced drag model."""
         self.case = case
         self.method = method
+        self.drags_interactively = method in ("arap", "subspace")
         self.mode = HANDLER_PATH
         self.obj = scene.mesh_object(f"mesh-{method}", case.vertices, case.triangles)
         mesh_io.set_vertex_group(self.obj, "fixed", case.fixed)
@@ -118,7 +120,8 @@ class LiveUpdate:
         self.empty.matrix_world = self.rest_matrix
         settings = self.obj.laplace_deform
         settings.anchor_group = "fixed"
-        settings.method = method
+        settings.method = "arap" if method == "subspace" else method
+        settings.drag_model = "subspace" if method == "subspace" else "iterations"
         handle = settings.handles.add()
         handle.vertex_group = "handle"
         handle.empty = self.empty
@@ -138,7 +141,7 @@ class LiveUpdate:
         self.empty.matrix_world = self.rest_matrix
         bpy.context.view_layer.update()
         bpy.context.view_layer.update()
-        if self.method == "arap":
+        if self.drags_interactively:
             with dragged_in_a_window():
                 self.empty.matrix_world = self.rest_matrix.lerp(
                     self.motion, (ARAP_DRAG_STEPS - 1) / ARAP_DRAG_STEPS
@@ -148,7 +151,8 @@ class LiveUpdate:
 
     def move(self):
         """The timed update; see the module docstring. ``arap``'s is a window's drag step."""
-        with dragged_in_a_window() if self.method == "arap" else contextlib.nullcontext():
+        window = dragged_in_a_window() if self.drags_interactively else contextlib.nullcontext()
+        with window:
             self.empty.matrix_world = self.motion
             bpy.context.view_layer.update()
             bpy.context.view_layer.update()
@@ -191,7 +195,7 @@ class LiveUpdate:
         self.reset()
         self.move()
         compared = self._compare(expected)
-        if self.method == "arap":
+        if self.drags_interactively:
             if "mesh_vs_engine" in compared:
                 compared["from_converged"] = compared.pop("mesh_vs_engine")
             compared["result"] = self._binding().deformer.stats.result

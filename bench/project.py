@@ -1,13 +1,16 @@
 """This project's measurements on one case.
 
-- ``bind_naive`` / ``bind_lse`` / ``bind_arap``: ``LaplacianDeformer(...)`` for the
-  case's fixed vertices and handle, as the extension's Bind builds it (Laplacian,
-  systems, factorizations, and the responses to the handle's affine map).
+- ``bind_naive`` / ``bind_lse`` / ``bind_arap`` / ``bind_subspace``:
+  ``LaplacianDeformer(...)`` for the case's fixed vertices and handle, as the
+  extension's Bind builds it (Laplacian, systems, factorizations, and the
+  responses to the handle's affine map).
 - ``update_naive`` / ``update_lse`` / ``update_arap``: one handle update end to end
   through Blender (``live.py``): the Empty moved → the extension's handler →
   solve → positions in the mesh, evaluated; ``arap``'s as a drag in a window
   solves it: a drag's step of 1/``live.ARAP_DRAG_STEPS`` of the motion, its
-  last, warm from the interactive shape solved (cold) at the pose before it.
+  last, warm from the interactive shape solved (cold) at the pose before it;
+  ``update_subspace`` the same with the reduced drag model (``bind_subspace``
+  binds it: arap's bind and the model, ``drag_model="subspace"``).
 - ``drag_synchronous`` / ``drag_coalesced``: ``live.DRAG_MOVES`` rapid Empty
   moves of a ``naive`` object, an update after each (``live.py``): solved at
   every update, or coalesced as interactive Blender does for solves slower than
@@ -57,10 +60,13 @@ def one_interactive_iteration():
         arap_method.INTERACTIVE_ITERATIONS = saved
 
 
-BIND_METHODS = ("naive", "lse", "arap")
+BIND_METHODS = ("naive", "lse", "arap", "subspace")
 UPDATE_METHODS = ("naive", "lse")
 # Live updates through the extension: arap's as a window's drag solves it (live.py).
-LIVE_METHODS = (*UPDATE_METHODS, "arap")
+LIVE_METHODS = (*UPDATE_METHODS, "arap", "subspace")
+# "subspace" is arap with the reduced drag model (drag_model="subspace").
+INTERACTIVE_METHODS = ("arap", "subspace")
+ENGINE_OPTIONS = {"subspace": {"method": "arap", "drag_model": "subspace"}}
 # The drags measure scheduling (how many solves an update sequence costs), so
 # the cheapest method serves; coalescing is forced whatever its speed.
 DRAG_METHOD = "naive"
@@ -108,9 +114,10 @@ class Project:
 
     def deformer(self, method, **options):
         """Bound as the extension binds: the handle is one group moved by an affine map."""
+        options = {"method": method, **ENGINE_OPTIONS.get(method, {}), **options}
         return LaplacianDeformer(
             self.case.vertices, self.case.triangles, self.case.fixed, self.case.handle,
-            method=method, affine_groups=np.zeros(len(self.case.handle), dtype=np.int64),
+            affine_groups=np.zeros(len(self.case.handle), dtype=np.int64),
             backend=self.backend, **options,
         )  # fmt: skip
 
@@ -208,7 +215,7 @@ class Project:
         facts = {}
         for method, live in self.live.items():
             expected = None
-            if method != "arap" or converged:
+            if method not in INTERACTIVE_METHODS or converged:
                 if method not in self.deformers:
                     self.deformers[method] = self.deformer(method)
                 expected = self.deformers[method].deform(self.targets)

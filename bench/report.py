@@ -9,11 +9,17 @@ import statistics
 import numpy as np
 
 # The peer phase each project phase is compared with, per column of the table.
-BIND_PHASES = ("project.bind_naive", "project.bind_lse", "project.bind_arap")
+BIND_PHASES = (
+    "project.bind_naive",
+    "project.bind_lse",
+    "project.bind_arap",
+    "project.bind_subspace",
+)
 UPDATE_PHASES = (
     "project.update_naive",
     "project.update_lse",
     "project.update_arap",
+    "project.update_subspace",
     "project.deform_naive",
     "project.deform_lse",
     "project.targets_naive",
@@ -25,6 +31,7 @@ FLOOR_OF = {
     "project.update_naive": "project.floor_naive",
     "project.update_lse": "project.floor_naive",
     "project.update_arap": "project.floor_laplacian",
+    "project.update_subspace": "project.floor_laplacian",
     "project.deform_naive": "project.floor_naive",
     "project.deform_lse": "project.floor_naive",
     "project.targets_naive": "project.floor_naive",
@@ -52,9 +59,11 @@ LABELS = {
     "project.bind_naive": "project bind, naive",
     "project.bind_lse": "project bind, lse",
     "project.bind_arap": "project bind, arap",
+    "project.bind_subspace": "project bind, arap with the reduced drag model",
     "project.update_naive": "project update, naive",
     "project.update_lse": "project update, lse",
     "project.update_arap": "project update, arap (a window's drag)",
+    "project.update_subspace": "project update, arap, reduced drag model (a window's drag)",
     "project.drag_synchronous": "project drag, naive, synchronous",
     "project.drag_coalesced": "project drag, naive, coalesced",
     "project.deform_naive": "… of which engine deform_affine, naive",
@@ -84,15 +93,31 @@ TARGETS = (
     ("arap bind ≤ 0.05 × modifier bind", "project.bind_arap / blender.bind", 0.05),
     ("ARAP iteration ≤ 0.5 × libigl", "project.arap_iteration / libigl.iteration", 0.5),
     ("ARAP drag update ≤ 2 × naive update", "project.update_arap / project.update_naive", 2.0),
+    (
+        "ARAP drag update, reduced model ≤ 2 × naive update",
+        "project.update_subspace / project.update_naive",
+        2.0,
+    ),
+    (
+        "ARAP bind with the reduced model ≤ 1.5 × arap bind",
+        "project.bind_subspace / project.bind_arap",
+        1.5,
+    ),
     ("ARAP precomputation ≤ 1 × libigl", "project.bind_arap / libigl.precompute", 1.0),
 )
 # The large tier's targets, in seconds (issue 12).
 LARGE_TARGETS = (
     ("large tier: arap bind ≤ 60 s", "project.bind_arap", 60.0),
     ("large tier: arap drag update ≤ 50 ms", "project.update_arap", 0.05),
+    ("large tier: arap drag update, reduced model ≤ 50 ms", "project.update_subspace", 0.05),
 )
-# Ratios that are targets but no column of the table: ARAP's drag against the naive update.
-EXTRA_PAIRS = [("project.update_arap", "project.update_naive")]
+# Ratios that are targets but no column of the table: ARAP's drags against the naive
+# update, the bind with the reduced model against arap's.
+EXTRA_PAIRS = [
+    ("project.update_arap", "project.update_naive"),
+    ("project.update_subspace", "project.update_naive"),
+    ("project.bind_subspace", "project.bind_arap"),
+]
 TARGET_MIN_VERTICES = 50_000
 # ARAP's interactive shape after a drag: its energy over the converged one's (issue 12).
 INTERACTIVE_ENERGY_LIMIT = 1.5
@@ -207,15 +232,20 @@ def targets(
             "no converged solve measured",
         )
     )
-    result.append(
-        _target(
-            "ARAP interactive shape after a drag: energy ≤ "
-            f"{INTERACTIVE_ENERGY_LIMIT:g} × converged",
-            INTERACTIVE_ENERGY_LIMIT,
-            {row["case"]: row["energy_ratio"] for row in interactive_shape},
-            "no interactive shape measured",
+    for drag_model, model_name in (("iterations", ""), ("subspace", ", reduced model")):
+        result.append(
+            _target(
+                f"ARAP interactive shape after a drag{model_name}: energy ≤ "
+                f"{INTERACTIVE_ENERGY_LIMIT:g} × converged",
+                INTERACTIVE_ENERGY_LIMIT,
+                {
+                    row["case"]: row["energy_ratio"]
+                    for row in interactive_shape
+                    if row.get("drag_model", "iterations") == drag_model
+                },
+                "no interactive shape measured",
+            )
         )
-    )
     # The refinement, where the issue asks for it (at 10⁵ vertices; every tube from
     # TARGET_MIN_VERTICES here): when the shown shape (its previews, then its result)
     # came within 0.1% of the diagonal of the result, and the longest slice.
@@ -451,6 +481,7 @@ def interactive_shape_table(result):
     rows = [
         [
             row["case"],
+            row.get("drag_model", "iterations"),
             f"{row['vertices']:,}",
             str(row["steps"]),
             _seconds(row["step_median_s"]),
@@ -459,7 +490,15 @@ def interactive_shape_table(result):
         ]
         for row in result.get("interactive_shape", [])
     ]
-    header = ["case", "vertices", "drag steps", "step (median)", "distance / diagonal", "E / E*"]
+    header = [
+        "case",
+        "drag model",
+        "vertices",
+        "drag steps",
+        "step (median)",
+        "distance / diagonal",
+        "E / E*",
+    ]
     return markdown_table(header, rows)
 
 

@@ -11,6 +11,8 @@ import sys
 
 import numpy as np
 
+from laplace_addon.core.options import DRAG_MODELS
+
 from . import arap_convergence, convergence, interactive_shape, meshes, report
 from .timing import memory_in_fresh_process, sample, samples
 from .worker import system_class
@@ -23,7 +25,13 @@ QUICK_SIZES = (2_000, 5_000)
 # phases its targets name only (a modifier bind there takes minutes), without
 # memory (each fresh process would bind it again).
 LARGE_SIZE = 1_000_000
-LARGE_PHASES = ("project.bind_arap", "project.update_naive", "project.update_arap")
+LARGE_PHASES = (
+    "project.bind_arap",
+    "project.bind_subspace",
+    "project.update_naive",
+    "project.update_arap",
+    "project.update_subspace",
+)
 WARM_UP_SIZE = 300
 # A phase whose samples all stay under this keeps being sampled up to
 # ``Options.fast_repeats`` times: its median and its paired ratios then rest on
@@ -107,15 +115,16 @@ def interactive_shapes(options):
     """ARAP's shape after a drag against the converged one (bench/interactive_shape.py).
 
     On each tube, igea's edit with the scan, and the Botsch–Sorkine models (the
-    bar alone in a quick run).
+    bar alone in a quick run), with each drag model.
     """
     chosen = cases(options)
     models = convergence.QUICK_MODELS if options.quick else interactive_shape.BOTSCH_SORKINE
     chosen += [case for case in map(interactive_shape.botsch_sorkine, models) if case is not None]
     rows = []
     for case in chosen:
-        log(f"interactive shape: {case.name}")
-        rows.append(interactive_shape.measure(case))
+        for drag_model in DRAG_MODELS:
+            log(f"interactive shape: {case.name}, {drag_model}")
+            rows.append(interactive_shape.measure(case, drag_model=drag_model))
     return rows
 
 

@@ -21,8 +21,8 @@ SIZES = (300, 600)
 LARGE_SIZE = 900  # the large tier's path on a tiny tube
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 PROJECT_PHASES = {
-    "bind_naive", "bind_lse", "bind_arap", "update_naive", "update_lse", "update_arap",
-    "drag_synchronous",
+    "bind_naive", "bind_lse", "bind_arap", "bind_subspace", "update_naive", "update_lse",
+    "update_arap", "update_subspace", "drag_synchronous",
     "drag_coalesced", "deform_naive", "deform_lse", "targets_naive", "targets_lse",
     "arap_iteration", "arap_first_iteration", "distortion_stretch", "distortion_arap",
     "floor_naive", "floor_laplacian",
@@ -125,10 +125,11 @@ def test_systems_really_deformed(run):
         project = case["facts"]["project"]
         # ARAP's drag update takes the interactive shape, as a window's drag does,
         # with the constraints exact; how far it is from converged is reported.
-        drag = project["update_arap"]
-        assert drag["result"] == "interactive"
-        assert drag["largest_displacement"] > 0.1 and drag["constraint_miss"] < 1e-5
-        assert 0.0 <= drag["from_converged"] < drag["largest_displacement"]
+        for method in ("arap", "subspace"):
+            drag = project[f"update_{method}"]
+            assert drag["result"] == "interactive"
+            assert drag["largest_displacement"] > 0.1 and drag["constraint_miss"] < 1e-5
+            assert 0.0 <= drag["from_converged"] < drag["largest_displacement"]
         synchronous, coalesced = project["drag_synchronous"], project["drag_coalesced"]
         assert synchronous["solves"] == synchronous["moves"] == coalesced["moves"] > 1
         assert coalesced["solves"] == 1  # at the last pose: its mesh is the engine's below
@@ -207,10 +208,11 @@ def test_the_large_tier_measures_its_phases_and_judges_its_targets(run):
     assert result["meta"]["large"] == LARGE_SIZE and large["kind"] == "tube"
     assert set(large["phases"]) == set(bench_run.LARGE_PHASES)
     assert all("peak_mb" not in entry for entry in large["phases"].values())
-    drag = large["facts"]["project"]["update_arap"]
-    # The drag's shape, not compared with a converged solve of the whole mesh there.
-    assert drag["result"] == "interactive" and "from_converged" not in drag
-    assert drag["constraint_miss"] < 1e-5
+    for method in ("arap", "subspace"):
+        drag = large["facts"]["project"][f"update_{method}"]
+        # The drag's shape, not compared with a converged solve of the whole mesh there.
+        assert drag["result"] == "interactive" and "from_converged" not in drag
+        assert drag["constraint_miss"] < 1e-5
     by_name = {target["target"]: target for target in result["targets"]}
     for name, phase, _ in report.LARGE_TARGETS:
         assert by_name[name]["values"] == {large["name"]: large["phases"][phase]["median_s"]}
@@ -251,17 +253,24 @@ def test_interactive_shape_rows_compare_a_drag_with_the_converged_solve(run):
     rows = result["interactive_shape"]
     expected = [case["name"] for case in result["cases"]]
     expected += [name for name in convergence.QUICK_MODELS if convergence.model(name) is not None]
-    assert [row["case"] for row in rows] == expected
+    models = ("iterations", "subspace")
+    assert [(row["case"], row["drag_model"]) for row in rows] == [
+        (name, model) for name in expected for model in models
+    ]
     for row in rows:
         assert row["steps"] == interactive_shape.DRAG_STEPS and row["result"] == "interactive"
         assert row["distance"] > 0.0 and row["step_median_s"] > 0.0
         # The converged solve starts from the interactive shape and never raises its energy.
         assert row["energy_ratio"] >= 1.0 - 1e-9
-    target = {t["target"]: t for t in result["targets"]}[
-        f"ARAP interactive shape after a drag: energy ≤ {report.INTERACTIVE_ENERGY_LIMIT:g}"
-        " × converged"
-    ]
-    assert target["values"] == {row["case"]: row["energy_ratio"] for row in rows}
+    targets = {t["target"]: t for t in result["targets"]}
+    for model, named in zip(models, ("", ", reduced model"), strict=True):
+        target = targets[
+            f"ARAP interactive shape after a drag{named}: energy ≤ "
+            f"{report.INTERACTIVE_ENERGY_LIMIT:g} × converged"
+        ]
+        assert target["values"] == {
+            row["case"]: row["energy_ratio"] for row in rows if row["drag_model"] == model
+        }
     assert "ARAP interactive shape after a drag" in printed
 
 
