@@ -39,8 +39,8 @@ in graph distance, of ``cluster_count`` farthest points.
 Inputs (``ArapSubspace``): the rest positions (n, 3), the roles, the bind's
 ``ArapTerms``, its factored ``ReducedSystem`` of the Laplacian (u, u) and the
 handle groups (h,) whose affine motions the base follows exactly; ``solve``
-takes the (h, 3) targets and returns the (u, 3) displacement and the cells'
-(9, cells) rotations (each its cluster's).
+takes the (h, 3) targets and returns the (u, 3) displacement and the clusters'
+(9, clusters) rotations, which ``cell_rotations`` spreads over the cells.
 """
 
 import numpy as np
@@ -194,6 +194,11 @@ class ArapSubspace:
         spacing = max(float(spacings[-1]), 1e-12)
         weights = kernel_weights(graph, control_vertices, _SUPPORT * spacing, unknown)
         self.basis = self._skinning_basis(weights, control_vertices, spacing)
+        # The blend Ũ q as W (controls' maps): W has a quarter of Ũ's entries.
+        self.weights = weights.tocsr()
+        self._unknown_rest = rest[unknown]
+        self._blend_points = np.hstack([self._unknown_rest / spacing, np.ones((len(unknown), 1))])
+        self._control_points = rest[control_vertices] / spacing
 
         active = terms.active
         seeds = _sample(active, rng)
@@ -296,7 +301,7 @@ class ArapSubspace:
         return state
 
     def solve(self, targets, iterations, stall=1e-6):
-        """The drag's next frame: (u, 3) displacement and the cells' (9, cells) rotations.
+        """The drag's next frame: (u, 3) displacement and the (9, clusters) rotations.
 
         Moves the base with the handles (``_follow``), then runs at most
         `iterations` local/global iterations of the reduced energy from the last
@@ -331,8 +336,27 @@ class ArapSubspace:
             )
             coefficients = self.gram_inverse @ gram_coefficients
         state.coefficients, state.rotations, state.history = coefficients, rotations, history
-        positions = state.base + self.basis @ coefficients
-        return positions - self.rest[self.unknown], rotations[:, self.cell_clusters]
+        displacement = self._blend(coefficients)
+        displacement += state.base
+        displacement -= self._unknown_rest
+        return displacement, rotations
+
+    def _blend(self, coefficients):
+        """Ũ q, (u, 3), as the unknowns' (p/ρ, 1) times W [A_c; t_c − A_cᵀ p_c/ρ].
+
+        Column 4c + k of Ũ is w_c x̂_c,k with x̂_c = ((p − p_c)/ρ, 1), so with A_c the
+        first three rows of the control's 4 × 3 map q_c and t_c its last,
+        Ũ q = Σ_c w_c ((p/ρ)ᵀ A_c + t_c − (p_c/ρ)ᵀ A_c): one product with W, which
+        has a quarter of Ũ's entries.
+        """
+        maps = coefficients.reshape(-1, 4, 3).copy()
+        maps[:, 3] -= np.einsum("ck,cka->ca", self._control_points, maps[:, :3])
+        blended = (self.weights @ maps.reshape(-1, 12)).reshape(-1, 4, 3)
+        return np.einsum("uk,uka->ua", self._blend_points, blended)
+
+    def cell_rotations(self, cluster_rotations):
+        """The active cells' (9, cells) rotations: each its cluster's of (9, clusters)."""
+        return cluster_rotations[:, self.cell_clusters]
 
     def _follow(self, targets):
         """Move the base with the handles: by their groups' affine motion, or solved."""
@@ -387,13 +411,7 @@ def _sample(vertices, rng):
 
 
 class _Drag:
-    """A drag's state: the base, its products, τ, and the last frame's q and R.
-
-    ``result`` is for the caller: what it returned from the last frame (arap.py
-    tells a drag it continues from one it must begin anew).
-    """
-
-    result = None
+    """A drag's state: the base, its products, τ, and the last frame's q and R."""
 
 
 def _components(covariances):

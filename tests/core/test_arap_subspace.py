@@ -50,14 +50,15 @@ def test_every_vertex_a_control_is_full_arap(small_tube):
     local = (targets - deformer._origin) / deformer._unit
     problem = solver.problem
     model.start(problem.rest[problem.handles], problem.rest.copy())
-    displacement, rotations = model.solve(local, 3)
+    displacement, cluster_rotations = model.solve(local, 3)
+    rotations = model.cell_rotations(cluster_rotations)
     # From rest τ = 0 and each cell its own cluster: the reduced energy is E itself.
     positions = solver._positions(local, displacement)
     energy = solver.terms.energy(positions, solver.terms.loads(rotations))
     assert model.state.history[-1] == pytest.approx(energy, rel=1e-9)
     # Its local/global iterations are ARAP's: they reach the full minimum.
     for _ in range(40):
-        displacement, rotations = model.solve(local, 50)
+        displacement, _ = model.solve(local, 50)
     converged = deformer.deform(targets)
     reduced = deformer.rest.copy()
     reduced[deformer.unknown] += deformer._unit * displacement

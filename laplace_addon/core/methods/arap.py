@@ -61,7 +61,7 @@ _SHORTEST_STEP = 1.0 / 64
 INTERACTIVE_ITERATIONS = 10
 # ``drag_model="subspace"``: the reduced model's local/global iterations per deform
 # at most (each costs two products with its (3·clusters, 4·controls) matrix).
-SUBSPACE_ITERATIONS = 8
+SUBSPACE_ITERATIONS = 4
 # The converged solve's first phase: L-BFGS until an iteration lowers the energy
 # by less than this fraction of it, for at most this many iterations. Back-
 # substitutions (L-BFGS + Newton + CG iterations) against Newton from the start:
@@ -130,6 +130,24 @@ class ArapSolver:
         self.previous = None
         self.previous_targets = None
 
+    @property
+    def previous(self):
+        """(displacement (u, 3), rotations (9, cells)) of the last result, or None.
+
+        After a reduced drag step the cells' rotations are its clusters', spread
+        over the cells only when asked for (a refinement, a converged solve): a
+        drag's frames never need them.
+        """
+        if self._unspread is not None:
+            displacement, cluster_rotations = self._unspread
+            rotations = self.subspace.cell_rotations(cluster_rotations)
+            self._previous, self._unspread = (displacement, rotations), None
+        return self._previous
+
+    @previous.setter
+    def previous(self, value):
+        self._previous, self._unspread, self._drag_continues = value, None, False
+
     def reset(self):
         self.previous = None
         self.previous_targets = None
@@ -157,18 +175,17 @@ class ArapSolver:
         converged or refined one, a reset) starts a new one there.
         """
         subspace, stats = self.subspace, self.stats
-        drag = subspace.state
-        if not warm_start or self.previous is None:
+        if not warm_start or (self._previous is None and self._unspread is None):
             problem = self.problem
-            drag = subspace.start(problem.rest[problem.handles], problem.rest.copy())
-        elif drag is None or drag.result is not self.previous:
+            subspace.start(problem.rest[problem.handles], problem.rest.copy())
+        elif not self._drag_continues:
             displacement, rotations = self.previous
             positions = self._positions(self.previous_targets, displacement)
-            drag = subspace.start(self.previous_targets, positions, rotations)
-        displacement, rotations = subspace.solve(targets, SUBSPACE_ITERATIONS)
-        self.previous, self.previous_targets = (displacement, rotations), targets
-        drag.result = self.previous
-        history = drag.history
+            subspace.start(self.previous_targets, positions, rotations)
+        displacement, cluster_rotations = subspace.solve(targets, SUBSPACE_ITERATIONS)
+        self.previous, self.previous_targets = None, targets
+        self._unspread, self._drag_continues = (displacement, cluster_rotations), True
+        history = subspace.state.history
         stats.iterations = len(history) - 1
         stats.result, stats.converged, stats.last_step = "interactive", False, 0.0
         # The reduced energy (E_c − τ·q): the model's, not E; the refinement evaluates E.
