@@ -379,8 +379,9 @@ def converging(
     diagonal : float, the rest bounding box's diagonal
     step_tolerance : float ≥ 0, max_iterations : int ≥ 0 (trial steps, kept or not)
     max_cg_iterations : int, the cap of one inner solve
-    accepted : optional (u, 3) displacement → None, called with each iterate kept (a
-        lower energy): a caller showing the solve's progress; the array is not reused
+    accepted : optional ((u, 3) displacement, energy) → None, called with each iterate
+        kept (a lower energy): a caller showing the solve's progress; the array is not
+        reused
 
     A generator (pieces.py), resumable between pieces of bounded cost: it
     yields the piece's name after each and returns (``StopIteration.value``)
@@ -473,7 +474,7 @@ def converging(
         energy = candidate_energy
         history.append(energy)
         if accepted is not None:
-            accepted(displacement)
+            accepted(displacement, energy)
         gradient = None
         if interior and last_step <= step_tolerance:
             converged = True

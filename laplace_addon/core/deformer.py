@@ -498,8 +498,10 @@ class LaplacianDeformer:
         For a drag that stopped: ``arap``'s converged solve (Newton–CG, as a
         ``deform`` without `interactive` runs it) from the last
         ``deform(..., interactive=True)``'s result, in pieces of bounded cost to
-        be run whenever there is time (refinement.py). It lands within the
-        tolerance of the cold converged shape for the same targets.
+        be run whenever there is time (refinement.py). ARAP's energy is not
+        convex: from a drag's shape the solve can land in another minimum than
+        the cold one of a frame change (after the reduced model's drag it
+        therefore starts cold, as a frame change does: methods/arap.py).
 
         Returns
         -------
@@ -518,7 +520,7 @@ class LaplacianDeformer:
         generation = self._generation
         kept = [None]  # the displacement of the last iterate kept and not yet previewed
 
-        def accepted(displacement):
+        def accepted(displacement, _energy):
             kept[0] = displacement
 
         pieces = self._solver.refinement(local_targets, accepted)

@@ -118,17 +118,34 @@ def test_non_affine_targets_are_still_met_exactly(small_tube):
     assert np.all(np.diff(history) <= 1e-12 * np.abs(history).max())
 
 
-def test_refinement_converges_from_the_reduced_shape(small_tube):
+def test_refinement_after_a_reduced_drag_is_the_cold_converged_shape(small_tube):
     vertices, _, _, handles = small_tube
     deformer = subspace_deformer(small_tube, tolerance=1e-7)
     for targets in drag_poses(vertices, handles):
-        deformer.deform(targets, interactive=True)
+        dragged = deformer.deform(targets, interactive=True)
+    solver = deformer._solver
+    local = (targets - deformer._origin) / deformer._unit
+    dragged_energy = solver._local_step(local, *solver.previous, 1e-12)[1]
     refinement = deformer.refinement()
+    previews = []
     while not refinement.step():
-        pass
+        preview = refinement.take_preview()
+        if preview is not None:
+            previews.append(preview)
     assert deformer.stats.result == "refined"
-    cold = LaplacianDeformer(*small_tube, method="arap", tolerance=1e-7).deform(targets)
-    assert np.abs(refinement.positions - cold).max() < 1e-4 * diagonal(vertices)
+    # Started cold, as a frame change solves: the same shape, whatever the drag did.
+    cold = LaplacianDeformer(*small_tube, method="arap", tolerance=1e-7)
+    expected = cold.deform(targets, warm_start=False)
+    assert np.abs(refinement.positions - expected).max() < 1e-12 * diagonal(vertices)
+    # No preview shows a shape of higher energy than the drag's.
+    assert previews
+    for preview in previews:
+        displacement = (
+            preview[deformer.unknown] - deformer.rest[deformer.unknown]
+        ) / deformer._unit
+        energy = solver._local_step(local, displacement, None, 1e-12)[1]
+        assert energy < dragged_energy
+    assert np.abs(dragged - expected).max() > np.abs(previews[-1] - expected).max()
 
 
 def test_affine_groups_drive_the_model(small_tube):

@@ -22,7 +22,8 @@ unknowns two ways:
 
 ``refinement`` runs the converged solve from the last (interactive) result as
 a generator of pieces, for a caller that has time only in slices (a drag that
-stopped: core/refinement.py).
+stopped: core/refinement.py); after a reduced drag (arap_subspace.py) it starts
+cold instead, as a render does.
 
 Both start from the previous result (warm start) or, cold, from the harmonic
 guess (each handle group's best rotation, interpolated over the mesh [Zayer et
@@ -200,10 +201,27 @@ class ArapSolver:
         start, with ``stats.result`` "refined" (or "capped"). It linearizes with
         a Hessian of its own, so a deform between two pieces leaves it intact;
         the warm start it began from is not changed until it finishes.
-        `accepted`, if given, is called with the displacement (u, 3) of each
-        iterate the solve keeps on the way, every one of lower energy than the last.
+        `accepted`, if given, is called with the displacement (u, 3) and energy of
+        each iterate the solve keeps on the way, every one of lower energy than the last.
+
+        After the reduced model's drag (``drag_model="subspace"``) it starts cold,
+        as a frame change or render solves: from its stiff shape the solve can
+        land in another of ARAP's minima (a 20k tube bent 90°: 6.6% of the
+        diagonal from the cold one, in a real Blender), and the cold start is as
+        fast from that far. Only iterates below the drag shape's energy reach
+        `accepted` then, so that a preview never shows a worse shape than the drag's.
         """
-        state = self._start(targets, warm_start=True)
+        cold = self._drag_continues
+        if cold and accepted is not None:
+            displacement, rotations = self.previous
+            shown = self._local_step(targets, displacement, rotations)[1]
+            forward = accepted
+
+            def accepted(displacement, energy):
+                if energy < shown:
+                    forward(displacement, energy)
+
+        state = self._start(targets, warm_start=not cold)
         yield "start"
         hessian = arap_newton.ReducedHessian(
             self.terms, self.system.matrix, self.problem.unknown, len(self.problem.rest)
@@ -326,7 +344,7 @@ class ArapSolver:
             displacement, rotations, energy = candidate, candidate_rotations, candidate_energy
             history.append(energy)
             if accepted is not None:
-                accepted(displacement)
+                accepted(displacement, energy)
             if gain < stall * abs(energy):
                 break
         return displacement, rotations, history

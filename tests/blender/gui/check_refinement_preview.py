@@ -14,6 +14,12 @@ turned, and the refined shape's distance from a cold converged solve of the same
 frame change); it takes screenshots to /tmp (``import -window root``) mid-refinement and
 after, and quits with status 0. Blender 4.3.2, 2026-12-22: 25 shapes shown over 18 s, the
 refined shape 4e-6 of the diagonal from the cold one.
+
+``-- subspace`` after the script (``run_check.sh check_refinement_preview "label 'Converged'"
+subspace``) drags with the reduced model (the ARAP panel's Drag: Reduced) instead; the line
+also gives the median of the drag's solve times (the panel's). Blender 4.3.2, 2026-12-22,
+reduced: "Converged" after 35 s, 35 shapes shown, the refined shape exactly the cold one (it
+starts cold; from the drag's shape it had landed 6.6e-2 of the diagonal away, after 83 s).
 """
 
 import importlib
@@ -31,6 +37,8 @@ sys.path.insert(0, str(pathlib.Path(__file__).parent))
 from timer_steps import step  # this folder, put on the path just above
 
 MODULE = "bl_ext.user_default.laplace_deform"
+ARGUMENTS = sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else []
+DRAG_MODEL = ARGUMENTS[0] if ARGUMENTS else "iterations"
 RINGS, SEGMENTS = 100, 200
 DRAG_STEPS = 12
 
@@ -73,6 +81,7 @@ class Check:
         settings = self.obj.laplace_deform
         settings.anchor_group = "bottom"
         settings.method = "arap"
+        settings.drag_model = DRAG_MODEL
         handle = settings.handles.add()
         handle.vertex_group = "top"
         handle.empty = self.empty
@@ -82,12 +91,16 @@ class Check:
         with bpy.context.temp_override(object=self.obj, active_object=self.obj):
             assert bpy.ops.laplace.bind() == {"FINISHED"}
         self.steps = 0
+        self.solve_seconds = []
         self.shown = []
         self.stopped = None
         self.shot_mid = False
 
     def drag(self):
         """One step of the drag: the Empty turned and moved a twelfth of the way."""
+        if self.steps:
+            stats = self.obj.laplace_deform
+            self.solve_seconds.append(stats.solve_seconds)
         self.steps += 1
         share = self.steps / DRAG_STEPS
         self.empty.rotation_euler = (0.0, math.radians(90.0) * share, 0.0)
@@ -125,7 +138,8 @@ class Check:
             f"LAPLACE-CHECK label {label!r} after {elapsed:.1f} s; {previews} shapes shown "
             f"while refining; refined vs cold converged {np.abs(refined - cold).max() / size:.1e} "
             f"of the diagonal; drag's shape vs refined "
-            f"{np.abs(self.shown[0] - refined).max() / size:.1e}",
+            f"{np.abs(self.shown[0] - refined).max() / size:.1e}; drag model {DRAG_MODEL}, "
+            f"median step solve {1000 * np.median(self.solve_seconds):.1f} ms",
             flush=True,
         )
         bpy.ops.wm.quit_blender()

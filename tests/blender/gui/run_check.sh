@@ -4,11 +4,14 @@
 #
 #   tests/blender/gui/run_check.sh check_add_handle_undo "undo survived"   # RUNS=4 for the crash
 #   tests/blender/gui/run_check.sh check_refinement_preview "label 'Converged'"
+#   tests/blender/gui/run_check.sh check_refinement_preview "label 'Converged'" subspace
 #
+# Arguments after MARK go to the check, after Blender's "--".
 # A run passes when Blender exits 0 and prints "LAPLACE-CHECK <MARK>".
 set -euo pipefail
 CHECK=$1
 MARK=$2
+shift 2
 RUNS=${RUNS:-1}
 REAL_BLENDER=${REAL_BLENDER:-/work/shared/tools/real-blender}
 rm -rf /tmp/laplace-dist
@@ -18,7 +21,7 @@ zip=$(ls /tmp/laplace-dist/*.zip | head -n 1)
 failed=0
 for run in $(seq "$RUNS"); do
   log="/tmp/laplace-$CHECK-$run.log"
-  if timeout 180 "$REAL_BLENDER" gui blender --python "tests/blender/gui/$CHECK.py" >"$log" 2>&1 \
+  if timeout 180 "$REAL_BLENDER" gui blender --python "tests/blender/gui/$CHECK.py" -- "$@" >"$log" 2>&1 \
       && grep -qF "LAPLACE-CHECK $MARK" "$log"; then
     echo "run $run: $(grep 'LAPLACE-CHECK' "$log" | tr '\n' ' ')"
   else
