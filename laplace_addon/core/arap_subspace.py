@@ -64,8 +64,9 @@ _CANDIDATES = 8_000
 _NEGLIGIBLE = 1e-3
 # Eigenvalues of the Gram matrix below this share of its largest are its null space.
 _NULL = 1e-12
-# A handle motion farther than this (relative to the diagonal) from its
-# groups' affine maps gets its harmonic response solved instead of fitted.
+# A handle motion farther than this from its groups' affine maps (in the solvers'
+# frame, whose diagonal is 1 to √3, or relative to a larger motion) gets its
+# harmonic response solved instead of fitted.
 _AFFINE_RESIDUAL = 1e-12
 
 
@@ -193,9 +194,10 @@ class ArapSubspace:
         self.control_count = len(control_vertices)
         spacing = max(float(spacings[-1]), 1e-12)
         weights = kernel_weights(graph, control_vertices, _SUPPORT * spacing, unknown)
-        self.basis = self._skinning_basis(weights, control_vertices, spacing)
-        # The blend Ũ q as W (controls' maps): W has a quarter of Ũ's entries.
-        self.weights = weights.tocsr()
+        # Ũ is kept on the mesh's rows (for the products with the mesh's operators);
+        # the blend Ũ q uses W instead, with a quarter of Ũ's entries (``_blend``).
+        full_basis = self._skinning_basis(weights, control_vertices, spacing)
+        self.weights = weights
         self._unknown_rest = rest[unknown]
         self._blend_points = np.hstack([self._unknown_rest / spacing, np.ones((len(unknown), 1))])
         self._control_points = rest[control_vertices] / spacing
@@ -214,20 +216,17 @@ class ArapSubspace:
         self.covariance_operator = (
             sp.kron(sp.identity(3), pooling, format="csr") @ terms.covariance_operator
         ).tocsr()
-        full_basis = self._on_unknowns(self.basis)
         self.covariance_basis = (self.covariance_operator @ full_basis).toarray()
 
         # The handles' affine motions and their harmonic responses on the unknowns.
         handle_rest = rest[handles]
         self.motion_basis = motion_basis(handle_rest, groups, group_count, 1)
-        responses = system.solve(self.motion_basis.toarray())
-        self.responses = np.asarray(responses)
-        motion_full = sp.vstack([sp.csr_matrix(self.responses), sp.csr_matrix(self.motion_basis)])
-        rows = np.concatenate([unknown, handles])
-        motion_full = sp.csr_matrix(
-            (motion_full.tocoo().data, (rows[motion_full.tocoo().row], motion_full.tocoo().col)),
-            shape=(vertex_count, 4 * group_count),
-        )
+        self.responses = np.asarray(system.solve(self.motion_basis.toarray()))
+        # The motions' fields on the mesh's rows: the responses, and the basis on the handles.
+        motion_full = np.zeros((vertex_count, 4 * group_count))
+        motion_full[unknown] = self.responses
+        motion_full[handles] = self.motion_basis.toarray()
+        motion_full = sp.csr_matrix(motion_full)
         self.covariance_motion = (self.covariance_operator @ motion_full).toarray()
         lengths = terms.deformed_lengths
         lengths_basis = lengths @ full_basis
@@ -250,23 +249,16 @@ class ArapSubspace:
         self.state = None
 
     def _skinning_basis(self, weights, control_vertices, spacing):
-        """Ũ (u, 4m) CSR: w_c(i) x̂_ci,k at column 4c + k."""
+        """Ũ (n, 4m) CSR, zero outside the unknowns' rows: w_c(i) x̂_ci,k at column 4c + k."""
         weights = weights.tocoo()
         local = (
             self.rest[self.unknown[weights.row]] - self.rest[control_vertices[weights.col]]
         ) / spacing
         values = np.hstack([local, np.ones((len(local), 1))]) * weights.data[:, None]
-        rows = np.repeat(weights.row, 4)
+        rows = np.repeat(self.unknown[weights.row], 4)
         columns = (4 * weights.col[:, None] + np.arange(4)).ravel()
         return sp.csr_matrix(
-            (values.ravel(), (rows, columns)), shape=(len(self.unknown), 4 * len(control_vertices))
-        )
-
-    def _on_unknowns(self, matrix):
-        """A (u, c) sparse matrix as (n, c), zero outside the unknowns' rows."""
-        coo = matrix.tocoo()
-        return sp.csr_matrix(
-            (coo.data, (self.unknown[coo.row], coo.col)), shape=(len(self.rest), matrix.shape[1])
+            (values.ravel(), (rows, columns)), shape=(len(self.rest), 4 * len(control_vertices))
         )
 
     # A drag ----------------------------------------------------------------
@@ -295,7 +287,8 @@ class ArapSubspace:
         state.correction = 2.0 * (
             self._full_basis.T @ loads - self._covariance_basis_t @ _rows(cluster_rotations)
         )
-        state.coefficients = np.zeros((self.basis.shape[1], 3))
+        state.coefficients = np.zeros((4 * self.control_count, 3))
+        state.gram_coefficients = np.zeros_like(state.coefficients)  # Γ q
         state.rotations = cluster_rotations
         self.state = state
         return state
@@ -311,7 +304,7 @@ class ArapSubspace:
         state = self.state
         self._follow(targets)
         coefficients, rotations = state.coefficients, state.rotations
-        gram_coefficients = self.gram @ coefficients
+        gram_coefficients = state.gram_coefficients
         history = []
         while True:
             covariances = state.covariances + self.covariance_basis @ coefficients
@@ -336,6 +329,8 @@ class ArapSubspace:
             )
             coefficients = self.gram_inverse @ gram_coefficients
         state.coefficients, state.rotations, state.history = coefficients, rotations, history
+        # Γ q for the next frame: the right-hand side q solved, which lies in Γ's range.
+        state.gram_coefficients = gram_coefficients
         displacement = self._blend(coefficients)
         displacement += state.base
         displacement -= self._unknown_rest
@@ -372,8 +367,7 @@ class ArapSubspace:
             ),
         ).reshape(-1, 3)
         residual = moved - self.motion_basis @ fitted
-        scale = max(float(np.abs(moved).max()), 1e-300)
-        if np.abs(residual).max() <= _AFFINE_RESIDUAL * max(scale, 1.0):
+        if np.abs(residual).max() <= _AFFINE_RESIDUAL * max(np.abs(moved).max(), 1.0):
             state.base += self.responses @ fitted
             state.covariances += self.covariance_motion @ fitted
             state.linear += self.gram_motion @ fitted
