@@ -17,7 +17,7 @@ unknowns, so that any affine map of a region is in the span. Each of
               = Σ_a x_aᵀ L₂ x_a + const − 2 Σ_k tr(R_kᵀ S_k),   S_k = K_k q + s_k
 
 with L₂ the deformed-length Laplacian (arap_energy.py) and S_k the cluster's
-covariance, linear in q through a dense (3·clusters, 4m) matrix K formed at
+covariance, linear in q through a sparse (3·clusters, 4m) matrix K formed at
 bind. A local step is an SVD-free closest rotation per cluster, a global step
 a back-substitution with the dense 4m × 4m Gram matrix Ũᵀ L₂ Ũ: an iteration
 costs two products with K, nothing of the mesh's size.
@@ -81,10 +81,19 @@ def farthest_points(points, count):
     spacings = np.empty(count)
     chosen[0] = np.argmin(((points - points.mean(axis=0)) ** 2).sum(axis=1))
     nearest = ((points - points[chosen[0]]) ** 2).sum(axis=1)
+    # Per coordinate, in place: the loop runs `count` times over every point, and
+    # an (k, 3) temporary reduced along its rows costs it 8× the time.
+    coordinates = [np.ascontiguousarray(points[:, axis]) for axis in range(3)]
+    squared, difference = np.empty_like(nearest), np.empty_like(nearest)
     for index in range(1, count):
-        chosen[index] = np.argmax(nearest)
-        spacings[index - 1] = nearest[chosen[index]]
-        np.minimum(nearest, ((points - points[chosen[index]]) ** 2).sum(axis=1), out=nearest)
+        chosen[index] = farthest = int(np.argmax(nearest))
+        spacings[index - 1] = nearest[farthest]
+        squared.fill(0.0)
+        for coordinate in coordinates:
+            np.subtract(coordinate, coordinate[farthest], out=difference)
+            difference *= difference
+            squared += difference
+        np.minimum(nearest, squared, out=nearest)
     spacings[count - 1] = nearest.max()
     return chosen, np.sqrt(spacings)
 
@@ -122,7 +131,8 @@ def kernel_weights(graph, controls, radius, rows, chunk=16):
         ),
         shape=shape,
     )
-    largest = kernels.max(axis=1).toarray().ravel()
+    kernels.sort_indices()
+    largest = _row_maxima(kernels)
     uncovered = np.flatnonzero(largest == 0)
     if len(uncovered):
         _, _, sources = dijkstra(graph, indices=controls, min_only=True, return_predecessors=True)
@@ -136,16 +146,24 @@ def kernel_weights(graph, controls, radius, rows, chunk=16):
             ),
             shape=shape,
         )
-        kernels = kernels + patch
-        largest = kernels.max(axis=1).toarray().ravel()
-    kernels = kernels.tocoo()
-    keep = kernels.data >= _NEGLIGIBLE * largest[kernels.row]
-    kernels = sp.csr_matrix(
-        (kernels.data[keep], (kernels.row[keep], kernels.col[keep])), shape=shape
-    )
-    totals = np.asarray(kernels.sum(axis=1)).ravel()
+        kernels = (kernels + patch).tocsr()
+        kernels.sort_indices()
+        largest = _row_maxima(kernels)
+    entry_rows = np.repeat(np.arange(shape[0]), np.diff(kernels.indptr))
+    keep = kernels.data >= _NEGLIGIBLE * largest[entry_rows]
+    entry_rows, values = entry_rows[keep], kernels.data[keep]
+    totals = np.bincount(entry_rows, weights=values, minlength=shape[0])
     totals[totals == 0] = 1.0
-    return sp.diags(1.0 / totals) @ kernels
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(entry_rows, minlength=shape[0]))])
+    return sp.csr_matrix((values / totals[entry_rows], kernels.indices[keep], indptr), shape=shape)
+
+
+def _row_maxima(matrix):
+    """Each row's largest stored entry of a CSR `matrix`, (rows,); 0 for an empty row."""
+    filled = np.diff(matrix.indptr) > 0
+    maxima = np.zeros(matrix.shape[0])
+    maxima[filled] = np.maximum.reduceat(matrix.data, matrix.indptr[:-1][filled])
+    return maxima
 
 
 def cluster_labels(graph, seeds, vertices):
@@ -216,7 +234,10 @@ class ArapSubspace:
         self.covariance_operator = (
             sp.kron(sp.identity(3), pooling, format="csr") @ terms.covariance_operator
         ).tocsr()
-        self.covariance_basis = (self.covariance_operator @ full_basis).toarray()
+        # K: a cluster's covariance depends on the few controls reaching its cells,
+        # so K is sparse (8.5% filled at 100k with the defaults): products with it
+        # read an eighth of what a dense K's do, which is what bounds an iteration.
+        self.covariance_basis = (self.covariance_operator @ full_basis).tocsr()
 
         # The handles' affine motions and their harmonic responses on the unknowns.
         handle_rest = rest[handles]
@@ -239,8 +260,7 @@ class ArapSubspace:
         eigenvalues, eigenvectors = np.linalg.eigh(self.gram)
         kept = eigenvalues > _NULL * eigenvalues.max()
         self.gram_inverse = (eigenvectors[:, kept] / eigenvalues[kept]) @ eigenvectors[:, kept].T
-        self._covariance_basis_t = np.ascontiguousarray(self.covariance_basis.T)
-        self.covariance_basis = np.asfortranarray(self.covariance_basis)
+        self._covariance_basis_t = self.covariance_basis.T.tocsr()
         # Each group's affine fit: (4, 4) inverse normal matrices of its handles' x̃.
         homogeneous = np.hstack([handle_rest, np.ones((len(handles), 1))])
         normal = scatter_sum(groups, homogeneous[:, :, None] * homogeneous[:, None, :], group_count)
@@ -249,16 +269,23 @@ class ArapSubspace:
         self.state = None
 
     def _skinning_basis(self, weights, control_vertices, spacing):
-        """Ũ (n, 4m) CSR, zero outside the unknowns' rows: w_c(i) x̂_ci,k at column 4c + k."""
-        weights = weights.tocoo()
+        """Ũ (n, 4m) CSR, zero outside the unknowns' rows: w_c(i) x̂_ci,k at column 4c + k.
+
+        Built in CSR order, with no sort of its entries: the unknowns ascend (as
+        the problem lists them) and each of W's entries spreads over its
+        control's four columns.
+        """
+        weight_rows = np.repeat(np.arange(weights.shape[0]), np.diff(weights.indptr))
         local = (
-            self.rest[self.unknown[weights.row]] - self.rest[control_vertices[weights.col]]
+            self.rest[self.unknown[weight_rows]] - self.rest[control_vertices[weights.indices]]
         ) / spacing
         values = np.hstack([local, np.ones((len(local), 1))]) * weights.data[:, None]
-        rows = np.repeat(self.unknown[weights.row], 4)
-        columns = (4 * weights.col[:, None] + np.arange(4)).ravel()
+        columns = (4 * weights.indices[:, None] + np.arange(4)).ravel()
+        row_counts = np.zeros(len(self.rest), dtype=np.int64)
+        row_counts[self.unknown] = 4 * np.diff(weights.indptr)
+        indptr = np.concatenate([[0], np.cumsum(row_counts)])
         return sp.csr_matrix(
-            (values.ravel(), (rows, columns)), shape=(len(self.rest), 4 * len(control_vertices))
+            (values.ravel(), columns, indptr), shape=(len(self.rest), 4 * len(control_vertices))
         )
 
     # A drag ----------------------------------------------------------------
