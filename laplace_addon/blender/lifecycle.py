@@ -443,6 +443,11 @@ def reset(obj):
     _check_shared_empties(obj)
     rest = stored.rest_positions(obj)
     world = np.array(obj.matrix_world)
+    shown = session.lookup_any(obj)
+    if shown is not None:
+        # The next move starts afresh from the rest shape shown, not from the last drag's.
+        shown.deformer.forget_warm_start()
+        shown.shown_warm = False
     with handlers_paused():
         stored.write_shape(obj, rest)
         distortion.write_rest(obj)

@@ -446,19 +446,14 @@ class LaplacianDeformer:
         self._refinable = None
         positions = self.rest.copy()
         positions[self.handles] = targets
-        self.stats.iterations = 0
-        self.stats.cg_iterations = 0
-        self.stats.energy_history = []
-        self.stats.result, self.stats.converged, self.stats.last_step = "converged", True, 0.0
+        self._fresh_stats()
         solver = self._solver
         if not (targets - self.rest[self.handles]).any():
             # With the handles at rest the rest shape is every method's solution (for
             # ARAP the minimum its clamped weights, or the fixed point its rest-stable
             # ones, make it): return it exactly, not an iterate converging to it from
             # where the last drag left.
-            if solver is not None:
-                solver.reset()
-            self.stats.energy = 0.0
+            self._rest_shown()
         elif solver is not None:
             local_targets = (targets - self._origin) / self._unit
             # An overflow is a motion too far for float64, not a result: it stops the
@@ -482,13 +477,30 @@ class LaplacianDeformer:
         return positions
 
     def forget_warm_start(self):
-        """Start the next deform cold, as a deform with every handle at rest does.
+        """Take the rest shape as the one shown, as a deform with every handle at rest does.
 
         For a caller that shows the rest shape without a deform (the Blender
-        layer, for Empties back at their bind pose within its tolerance), so that
-        the next deform does not start from a shape that is no longer shown.
+        layer, for Empties back at their bind pose within its tolerance): the
+        next deform starts cold, not from a shape that is no longer shown, and
+        ``stats`` describe the rest shape (exact: ``result`` "converged"), so
+        that no caller refines or re-solves the last drag's interactive shape
+        and no earlier refinement may write over it.
         """
+        self._generation += 1
         self._refinable = None
+        self._rest_shown()
+
+    def _fresh_stats(self):
+        """A deform's stats before its solve: a final shape, no iterations yet."""
+        self.stats.iterations = 0
+        self.stats.cg_iterations = 0
+        self.stats.energy_history = []
+        self.stats.result, self.stats.converged, self.stats.last_step = "converged", True, 0.0
+
+    def _rest_shown(self):
+        """The rest shape's stats, and no warm start left from an earlier deform."""
+        self._fresh_stats()
+        self.stats.energy = 0.0
         if self._solver is not None:
             self._solver.reset()
 

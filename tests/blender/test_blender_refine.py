@@ -214,6 +214,37 @@ def test_reset_or_a_frame_change_drops_the_refinement(bound_strip, interactive, 
     assert np.abs(converged - rest).max() > 0
 
 
+def test_a_drag_back_to_the_bind_pose_shows_the_rest_shape_with_nothing_to_refine(
+    bound_strip, interactive, clock
+):
+    obj, empty = bound_strip
+    rest = positions(obj)
+    bind_pose = empty.matrix_world.copy()
+    drag(empty, 1.0)
+    assert refinement.refining_names() == {obj.name}
+    empty.matrix_world = bind_pose  # within the tolerance: the exact rest shape, no solve
+    bpy.context.view_layer.update()
+    np.testing.assert_array_equal(positions(obj), rest)
+    assert stats(obj).result == "converged"
+    assert refinement.refining_names() == set()
+    assert obj.laplace_deform.status == ""
+    settle(clock)
+    assert refinement.refine_pending() is None
+    np.testing.assert_array_equal(positions(obj), rest)
+
+
+def test_after_reset_a_drag_starts_afresh_as_after_bind(bound_strip, interactive, clock):
+    obj, empty = bound_strip
+    drag(empty, 1.0)
+    first = positions(obj)
+    drag(empty, 0.5)  # further: the next step would warm-start from this shape
+    lifecycle.reset(obj)
+    assert stats(obj).result == "converged"
+    drag(empty, 1.0)  # the first step's pose again
+    assert stats(obj).result == "interactive"
+    np.testing.assert_array_equal(positions(obj), first)
+
+
 def test_a_frame_rendered_twice_after_refined_drags_gives_the_same_mesh(
     bound_strip, interactive, clock
 ):

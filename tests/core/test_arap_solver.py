@@ -313,3 +313,19 @@ def test_forget_warm_start_makes_the_next_deform_cold(small_tube):
     )
     np.testing.assert_array_equal(forgotten, cold)
     assert np.abs(warm - cold).max() > 1e-6 * diagonal(vertices)
+
+
+def test_forget_warm_start_leaves_the_rest_shape_exact_and_nothing_to_refine(small_tube):
+    vertices, faces, anchors, handles = small_tube
+    deformer = LaplacianDeformer(vertices, faces, anchors, handles, method="arap")
+    deformer.deform(twisted_targets(vertices, handles, degrees=40), interactive=True)
+    stale = deformer.refinement()
+    assert deformer.stats.result == "interactive"
+    deformer.forget_warm_start()
+    assert deformer.stats.result == "converged" and deformer.stats.converged
+    assert deformer.stats.energy == 0.0 and deformer.stats.iterations == 0
+    with pytest.raises(ValueError, match="nothing to refine"):
+        deformer.refinement()
+    assert stale.stale  # an earlier refinement may not write over the rest shape
+    with pytest.raises(ValueError, match="stale"):
+        stale.step()
