@@ -149,6 +149,17 @@ class LiveUpdate:
                 bpy.context.view_layer.update()
                 bpy.context.view_layer.update()
 
+    def park(self):
+        """Empty back at rest, the mesh with it, as a window's drag ends there (untimed).
+
+        For a drag's shape left shown while another object is measured: outside
+        a window the handler would converge it at the next update of the scene.
+        """
+        with dragged_in_a_window():
+            self.empty.matrix_world = self.rest_matrix
+            bpy.context.view_layer.update()
+            bpy.context.view_layer.update()
+
     def move(self):
         """The timed update; see the module docstring. ``arap``'s is a window's drag step."""
         window = dragged_in_a_window() if self.drags_interactively else contextlib.nullcontext()

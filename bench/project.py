@@ -170,6 +170,9 @@ class Project:
     def prepare(self, phase):
         kind, _, method = phase.partition("_")
         if kind == "update":
+            for other, live in self.live.items():
+                if other != method and live.drags_interactively:
+                    live.park()
             self.live[method].reset()
         elif kind == "drag":
             self.live[DRAG_METHOD].reset()
