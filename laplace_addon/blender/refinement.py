@@ -32,7 +32,7 @@ import bpy
 import numpy as np
 
 from . import lifecycle, session, stored
-from .errors import DeformError
+from .errors import DeformError, unexpected
 from .guard import handlers_paused
 
 # One frame at 30 fps: the longest the timer holds Blender's main loop, give or
@@ -132,6 +132,10 @@ def refine_pending():
             finished = entry.refinement.run(left, clock)
         except ValueError:  # stale after all, or overflowed: the interactive shape stays
             del _running[name]
+            continue
+        except Exception as error:  # a defect: this refinement ends, the others go on
+            del _running[name]
+            lifecycle.set_status(obj, str(unexpected(obj, error)))
             continue
         if finished:
             del _running[name]

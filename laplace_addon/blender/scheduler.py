@@ -29,7 +29,7 @@ from time import perf_counter
 import bpy
 
 from . import lifecycle, refinement
-from .errors import DeformError
+from .errors import DeformError, unexpected
 from .guard import handlers_paused
 
 # Blender redraws the viewport at the display's rate, typically 60 Hz. A solve
@@ -110,6 +110,8 @@ def update(obj, depsgraph, warm_start=None, may_defer=False, fast_shape=False):
             _solve_timed(obj, depsgraph, warm_start, fast_shape)
     except DeformError as error:
         report_failure(obj, error)
+    except Exception as error:  # a defect: the other objects stay live all the same
+        report_failure(obj, unexpected(obj, error))
 
 
 def defer(obj):
@@ -141,6 +143,8 @@ def solve_pending():
                 _solve_timed(obj, None, None, fast_shape=True)  # a deferred drag
             except DeformError as error:
                 report_failure(obj, error)
+            except Exception as error:  # a defect: the other objects are solved all the same
+                report_failure(obj, unexpected(obj, error))
     return None
 
 

@@ -91,6 +91,50 @@ def test_a_live_solve_the_engine_refuses_writes_nothing_and_says_why(bound_moved
     np.testing.assert_array_equal(positions(obj), before)
 
 
+@pytest.mark.parametrize(
+    ("defect", "message"),
+    [
+        (
+            RuntimeError("index 7 is out of bounds"),
+            "cannot solve 'First': internal error (RuntimeError: index 7 is out of bounds); "
+            "the system console has the details",
+        ),
+        (MemoryError(), "cannot solve 'First': out of memory"),
+    ],
+)
+def test_a_defect_in_one_live_solve_leaves_its_mesh_and_the_other_objects_live(
+    addon, monkeypatch, capfd, defect, message
+):
+    from laplace_addon.blender import session
+
+    objects = []
+    for name, offset in (("First", 0.0), ("Second", 5.0)):
+        obj = make_strip(name=name)
+        obj.location.y = offset
+        bpy.context.view_layer.update()
+        empty = set_up_handles(obj)
+        activate(obj)
+        assert bpy.ops.laplace.bind() == {"FINISHED"}
+        objects.append((obj, empty))
+    (first, first_empty), (second, second_empty) = objects
+    first_before, second_before = positions(first), positions(second)
+
+    def fail(*_args, **_kwargs):
+        raise defect
+
+    monkeypatch.setattr(session.lookup_any(first).deformer, "deform_affine", fail)
+    first_empty.location.z += 0.5
+    second_empty.location.z += 0.5
+    bpy.context.view_layer.update()  # the handler visits both
+
+    assert first.laplace_deform.status == message
+    np.testing.assert_array_equal(positions(first), first_before)
+    assert second.laplace_deform.status == ""
+    assert np.abs(positions(second) - second_before).max() > 0.1
+    if not isinstance(defect, MemoryError):
+        assert "RuntimeError: index 7 is out of bounds" in capfd.readouterr().err
+
+
 def test_a_laplace_shape_key_that_became_the_basis_is_refused(strip):
     # Shape keys are supported (test_blender_shape_keys); a "Laplace" key left as the
     # reference key (its Basis deleted) cannot hold an edit relative to itself.

@@ -320,3 +320,25 @@ def test_a_reduced_drag_is_refined_to_the_converged_shape(bound_strip, interacti
     cold = cold_converged(obj)
     assert np.abs(refined - cold).max() <= 10 * tolerance
     assert np.abs(shown - cold).max() > np.abs(refined - cold).max()
+
+
+def test_a_defect_in_a_refinement_ends_it_keeps_the_shape_and_says_why(
+    bound_strip, interactive, clock, monkeypatch, capfd
+):
+    obj, empty = bound_strip
+    drag(empty, 1.0)
+    shown = positions(obj)
+    settle(clock)
+
+    def fail(self, *_args, **_kwargs):
+        raise RuntimeError("a defect")
+
+    monkeypatch.setattr(Refinement, "run", fail)
+    assert refinement.refine_pending() is None  # nothing left to refine: the timer ends
+    assert refinement.refining_names() == set()
+    np.testing.assert_array_equal(positions(obj), shown)
+    assert obj.laplace_deform.status == (
+        "cannot solve 'Strip': internal error (RuntimeError: a defect); "
+        "the system console has the details"
+    )
+    assert "RuntimeError: a defect" in capfd.readouterr().err
