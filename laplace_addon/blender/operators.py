@@ -3,7 +3,8 @@
 Bind, Unbind, Deform, Reset and Apply call ``api``'s functions of the same
 names on the active mesh object. Each turns a ``DeformError`` into
 ``report({'ERROR'}, …)`` and ``{'CANCELLED'}`` (in background mode a script
-sees ``RuntimeError("Error: …")``); the called function has then written nothing.
+sees ``RuntimeError("Error: …")``), and so does a ``MemoryError`` (a bind or a
+solve too large for the machine); the called function has then written nothing.
 """
 
 import bpy
@@ -36,6 +37,9 @@ class _ObjectOperator:
             message = self.run(context, obj)
         except DeformError as error:
             self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        except MemoryError:  # raised before anything is written (a bind, a solve)
+            self.report({"ERROR"}, f"cannot {self.bl_label} '{obj.name}': out of memory")
             return {"CANCELLED"}
         if message:
             self.report({"INFO"}, message)

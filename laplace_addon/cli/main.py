@@ -59,6 +59,12 @@ def _main(argv):
             if not message.startswith(str(path)):
                 message = f"{path}: {message}"
             return _fail(message, options.EXIT_BAD_INPUT)
+        except MemoryError:
+            progress.clear()
+            return _fail(
+                f"{path}: out of memory ({plan.options.method}); nothing written",
+                options.EXIT_BAD_INPUT,
+            )
         except KeyboardInterrupt:
             progress.clear()
             return _fail("interrupted; nothing written", 130)

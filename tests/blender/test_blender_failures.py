@@ -361,3 +361,19 @@ def test_unbind_after_a_topology_change_warns_and_keeps_the_mesh(bound_moved, ca
     )
     np.testing.assert_array_equal(positions(obj), before)
     assert not obj.laplace_deform.is_bound and ".laplace_rest" not in obj.data.attributes
+
+
+def test_a_bind_out_of_memory_is_reported_and_changes_nothing(strip, monkeypatch):
+    from laplace_addon.blender import session
+
+    obj, _ = strip
+    before = positions(obj)
+
+    def too_large(*_args, **_kwargs):
+        raise MemoryError
+
+    monkeypatch.setattr(session.Binding, "build", too_large)
+    with pytest.raises(RuntimeError, match=r"Error: cannot Bind 'Strip': out of memory"):
+        bpy.ops.laplace.bind()
+    assert not obj.laplace_deform.is_bound
+    np.testing.assert_array_equal(positions(obj), before)

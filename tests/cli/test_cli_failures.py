@@ -168,3 +168,23 @@ def test_a_soft_weight_the_engine_refuses_is_one_line_exit_2(tube_case):
         "--soft-weight", "1e160",
     )  # fmt: skip
     single_error(result, 2, "--soft-weight: soft_weight must lie in")
+
+
+def test_out_of_memory_is_one_line_exit_1_and_nothing_written(tube_case, monkeypatch, capsys):
+    # What a bind too large for the machine raises: numpy's, or a factorization's, MemoryError.
+    case = tube_case
+    output = case["dir"] / "out.obj"
+
+    class TooLarge:
+        def __init__(self, *_args, **_kwargs):
+            raise MemoryError
+
+    monkeypatch.setattr(cli_main, "LaplacianDeformer", TooLarge)
+    code = cli_main.main(["deform", *map(str, [case["mesh"], "-o", output, *motion(case)])])
+    assert code == 1
+    captured = capsys.readouterr()
+    assert captured.err.splitlines() == [
+        f"laplace: error: {case['mesh']}: out of memory (arap); nothing written"
+    ]
+    assert captured.out == ""
+    no_files_but(case["dir"], "tube.obj", "anchors.txt", "handle.txt")
