@@ -170,15 +170,23 @@ class Project:
     def prepare(self, phase):
         kind, _, method = phase.partition("_")
         if kind == "update":
-            for other, live in self.live.items():
-                if other != method and live.drags_interactively:
-                    live.park()
+            self._park_others(method)
             self.live[method].reset()
         elif kind == "drag":
             self.live[DRAG_METHOD].reset()
         elif phase == "arap_iteration":
             with one_interactive_iteration():
                 self.arap_one.deform(self.targets, warm_start=False, interactive=True)
+
+    def _park_others(self, method):
+        """Every other object's drag parked at rest (``LiveUpdate.park``) before `method`'s update.
+
+        Left showing its interactive shape, an object would be converged by the
+        next update outside a window: a solve of minutes on the large tier.
+        """
+        for other, live in self.live.items():
+            if other != method and live.drags_interactively:
+                live.park()
 
     def run(self, phase):
         kind, _, method = phase.partition("_")
@@ -222,6 +230,7 @@ class Project:
                 if method not in self.deformers:
                     self.deformers[method] = self.deformer(method)
                 expected = self.deformers[method].deform(self.targets)
+            self._park_others(method)
             facts[f"update_{method}"] = live.check(expected)
             if method == DRAG_METHOD:
                 for kind in sorted(self.drags):

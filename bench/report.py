@@ -108,6 +108,7 @@ TARGETS = (
 # The large tier's targets, in seconds (issue 12).
 LARGE_TARGETS = (
     ("large tier: arap bind ≤ 60 s", "project.bind_arap", 60.0),
+    ("large tier: arap bind with the reduced model ≤ 60 s", "project.bind_subspace", 60.0),
     ("large tier: arap drag update ≤ 50 ms", "project.update_arap", 0.05),
     ("large tier: arap drag update, reduced model ≤ 50 ms", "project.update_subspace", 0.05),
 )

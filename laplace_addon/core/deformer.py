@@ -255,6 +255,10 @@ class LaplacianDeformer:
         self.problem = self._problem(roi)
         self.unknown = self.problem.unknown
         self.stats.unknowns = len(self.unknown)
+        # Every result is these plus the solvers' displacements: gathered once here,
+        # not at every deform (a gather by index costs a drag's frame what a whole
+        # pass over the array does several times over).
+        self._unknown_rest = self.rest[self.unknown]
         self._solver = None
         self._generation = 0  # deforms and finished refinements so far
         self._refinable = None  # (targets, local targets) of an interactive arap result
@@ -464,7 +468,7 @@ class LaplacianDeformer:
                         displacement = solver.deform_affine(local_targets, transforms, warm_start)
                     else:
                         displacement = solver.deform(local_targets, warm_start, interactive)
-                    positions[self.unknown] = self.rest[self.unknown] + self._unit * displacement
+                    positions[self.unknown] = self._unknown_positions(displacement)
             except FloatingPointError as error:
                 solver.reset()
                 raise _too_far(local_targets, error) from error
@@ -540,7 +544,7 @@ class LaplacianDeformer:
         def positions_of(displacement):
             positions = self.rest.copy()
             positions[self.handles] = targets
-            positions[self.unknown] = self.rest[self.unknown] + self._unit * displacement
+            positions[self.unknown] = self._unknown_positions(displacement)
             return positions
 
         def preview():
@@ -564,6 +568,12 @@ class LaplacianDeformer:
         return Refinement(
             pieces, finish, current, lambda error: _too_far(local_targets, error), preview
         )
+
+    def _unknown_positions(self, displacement):
+        """The unknowns' (u, 3) positions for the solvers' (u, 3) `displacement` (not modified)."""
+        positions = displacement * self._unit
+        positions += self._unknown_rest
+        return positions
 
     def _energies_to_mesh_units(self):
         # Energies are quadratic in lengths: back from the solvers' frame.
