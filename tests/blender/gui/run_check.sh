@@ -5,6 +5,7 @@
 #   tests/blender/gui/run_check.sh check_add_handle_undo "undo survived"   # RUNS=4 for the crash
 #   tests/blender/gui/run_check.sh check_refinement_preview "label 'Converged'"
 #   tests/blender/gui/run_check.sh check_refinement_preview "label 'Converged'" subspace
+#   tests/blender/gui/run_check.sh check_grab_cancel "cancelled"
 #
 # Arguments after MARK go to the check, after Blender's "--".
 # A run passes when Blender exits 0 and prints "LAPLACE-CHECK <MARK>".

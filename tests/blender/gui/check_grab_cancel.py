@@ -1,0 +1,155 @@
+"""GUI check, in a real Blender with the extension installed: a grab of the Empty, cancelled.
+
+Not collected by pytest (``check_*``). Run it from the worktree:
+``tests/blender/gui/run_check.sh check_grab_cancel "cancelled"`` builds and installs the
+extension and runs it under Xvfb.
+
+It binds a 20,000-vertex ARAP tube (bottom ring anchored, top ring a handle on an Empty),
+selects the Empty, and grabs it with real input (xdotool: G over the 3D Viewport, the mouse
+moved in steps, so that the mesh follows the drag live), then cancels the grab with Escape,
+which puts the Empty back at its bind pose. It prints one ``LAPLACE-CHECK`` line: how many
+interactive shapes the drag showed, whether the mesh is back at its exact rest shape, the
+panel's refinement label and status after the handles settled, and whether a traceback
+was printed (any fails the check). Blender 4.3.2, 2026-12-24: 5 shapes during the grab, then
+the exact rest shape, nothing printed; before that day's fix the cancel raised
+"nothing to refine" from the drag's timer.
+"""
+
+import importlib
+import pathlib
+import subprocess
+import sys
+
+import addon_utils
+import bpy
+import numpy as np
+
+sys.path.insert(0, str(pathlib.Path(__file__).parent))
+from timer_steps import step  # this folder, put on the path just above
+
+MODULE = "bl_ext.user_default.laplace_deform"
+RINGS, SEGMENTS = 100, 200
+# A point inside the 3D Viewport of the default layout in a 1600 × 1000 window.
+VIEWPORT = (600, 400)
+MOUSE_STEPS = 10
+
+
+def positions(obj):
+    flat = np.empty(3 * len(obj.data.vertices))
+    obj.data.vertices.foreach_get("co", flat)
+    return flat.reshape(-1, 3)
+
+
+def tube():
+    angles = np.linspace(0.0, 2.0 * np.pi, SEGMENTS, endpoint=False)
+    heights = np.linspace(0.0, 4.0, RINGS)
+    ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    vertices = np.concatenate([np.column_stack([ring, np.full(SEGMENTS, z)]) for z in heights])
+    index = np.arange(RINGS * SEGMENTS).reshape(RINGS, SEGMENTS)
+    following = np.roll(index, -1, axis=1)
+    quads = np.stack([index[:-1], following[:-1], following[1:], index[1:]], axis=-1)
+    mesh = bpy.data.meshes.new("Tube")
+    mesh.from_pydata(vertices.tolist(), [], quads.reshape(-1, 4).tolist())
+    obj = bpy.data.objects.new("Tube", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.vertex_groups.new(name="bottom").add(index[0].tolist(), 1.0, "REPLACE")
+    obj.vertex_groups.new(name="top").add(index[-1].tolist(), 1.0, "REPLACE")
+    return obj
+
+
+class Recorded:
+    """``sys.stderr`` kept as it is, and what is written to it recorded: Blender prints an
+    exception from a handler or timer there, and the check fails on one."""
+
+    def __init__(self, stream):
+        self.stream, self.text = stream, []
+
+    def write(self, text):
+        self.text.append(text)
+        return self.stream.write(text)
+
+    def __getattr__(self, name):
+        return getattr(self.stream, name)
+
+
+def xdotool(*arguments):
+    subprocess.run(["xdotool", *map(str, arguments)], check=True)
+
+
+class Check:
+    def __init__(self):
+        addon_utils.enable(MODULE, default_set=True)
+        self.refinement = importlib.import_module(MODULE + ".laplace_addon.blender.refinement")
+        for obj in list(bpy.data.objects):
+            bpy.data.objects.remove(obj)
+        self.obj = tube()
+        self.empty = bpy.data.objects.new("Handle", None)
+        bpy.context.scene.collection.objects.link(self.empty)
+        self.empty.location = (0.0, 0.0, 4.0)
+        settings = self.obj.laplace_deform
+        settings.anchor_group = "bottom"
+        settings.method = "arap"
+        handle = settings.handles.add()
+        handle.vertex_group = "top"
+        handle.empty = self.empty
+        bpy.context.view_layer.objects.active = self.obj
+        self.obj.select_set(True)
+        bpy.context.view_layer.update()
+        with bpy.context.temp_override(object=self.obj, active_object=self.obj):
+            assert bpy.ops.laplace.bind() == {"FINISHED"}
+        self.rest = positions(self.obj)
+        self.bind_pose = np.array(self.empty.matrix_world)
+        self.obj.select_set(False)
+        self.empty.select_set(True)
+        bpy.context.view_layer.objects.active = self.empty
+        self.moves = 0
+        self.shown = []
+
+    def grab(self):
+        xdotool("mousemove", *VIEWPORT)
+        xdotool("key", "g")
+        return 0.2
+
+    def move(self):
+        """One mouse step of the grab; the mesh follows in the handler."""
+        now = positions(self.obj)
+        if not self.shown or not np.array_equal(now, self.shown[-1]):
+            self.shown.append(now)
+        self.moves += 1
+        if self.moves > MOUSE_STEPS:
+            xdotool("key", "Escape")
+            # Longer than the refinement's settling time, and a few of its slices.
+            bpy.app.timers.register(step(self.settled), first_interval=1.5)
+            return None
+        xdotool("mousemove", VIEWPORT[0] + 25 * self.moves, VIEWPORT[1] - 15 * self.moves)
+        return 0.15
+
+    def settled(self):
+        moved_away = len(self.shown) - 1
+        back = np.allclose(np.array(self.empty.matrix_world), self.bind_pose, atol=1e-6)
+        rest = np.array_equal(positions(self.obj), self.rest)
+        label = self.refinement.label(self.obj)
+        status = self.obj.laplace_deform.status
+        raised = "Traceback" in "".join(sys.stderr.text)
+        good = moved_away and back and rest and not label and not status and not raised
+        print(
+            f"LAPLACE-CHECK {'cancelled' if good else 'failed'}: {moved_away} interactive "
+            f"shapes during the grab; Empty back at its bind pose {back}; mesh at its exact "
+            f"rest shape {rest}; label {label!r}; status {status!r}; traceback printed {raised}",
+            flush=True,
+        )
+        subprocess.run(["import", "-window", "root", "/tmp/laplace-grab-cancelled.png"])
+        bpy.ops.wm.quit_blender()
+        return None
+
+
+def start():
+    xdotool("key", "Escape")  # the splash screen, over the viewport
+    check = Check()
+    timers = bpy.app.timers
+    timers.register(step(check.grab), first_interval=0.5)
+    timers.register(step(check.move), first_interval=1.0)
+
+
+sys.stderr = Recorded(sys.stderr)
+bpy.app.timers.register(step(start), first_interval=1.0)
