@@ -272,6 +272,8 @@ def bind(obj, progress=None):
             solve_live(obj)
         except DeformError as error:  # bound all the same: the status says why it shows rest
             set_status(obj, str(error))
+        except MemoryError:
+            set_status(obj, f"cannot solve '{obj.name}': out of memory")
     report(1.0)
     return binding
 

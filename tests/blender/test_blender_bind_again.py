@@ -178,3 +178,18 @@ def test_bind_after_a_deform_keeps_the_deformed_shape(addon):
     assert bpy.ops.laplace.bind() == {"FINISHED"}
 
     np.testing.assert_allclose(mesh_io.read_positions(obj.data), deformed, atol=1e-5)
+
+
+def test_bind_again_out_of_memory_for_the_pose_stays_bound_and_says_why(posed, monkeypatch):
+    from laplace_addon.blender import session
+
+    obj, _ = posed
+
+    def too_large(*_args, **_kwargs):
+        raise MemoryError
+
+    monkeypatch.setattr(session.Binding, "solve", too_large)
+    assert bpy.ops.laplace.bind() == {"FINISHED"}  # bound; the pose's solve did not fit
+    assert obj.laplace_deform.is_bound
+    assert obj.laplace_deform.status == "cannot solve 'Strip': out of memory"
+    np.testing.assert_array_equal(mesh_io.read_positions(obj.data), stored.rest_positions(obj))
