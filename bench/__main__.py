@@ -2,7 +2,7 @@
 
 python -m bench                  # tubes of 10k, 50k, 100k vertices and igea (minutes)
 python -m bench --quick          # 2k and 5k tubes, fewer repeats, no scan (seconds)
-python -m bench --large          # and a 1M-vertex tube: arap bind, naive and arap drag updates
+python -m bench --large          # and a 1M tube: arap binds, naive and arap drag updates (+reduced)
 python -m bench --sizes 20000 --repeats 7 --out out/bench-20k.json
 python -m bench --sizes 50000 --no-scan --phases 'project*.bind_naive' blender.bind \
     --compare-backend cholmod --no-convergence  # one phase, auto against cholmod
