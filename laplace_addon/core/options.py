@@ -128,7 +128,9 @@ class DeformOptions:
         return dataclasses.replace(self, **changes)
 
     def as_dict(self):
-        return dataclasses.asdict(self)
+        # Every field is a scalar: no deep copy (dataclasses.asdict's), which a live
+        # update comparing its binding's options pays twice.
+        return {field.name: getattr(self, field.name) for field in dataclasses.fields(self)}
 
     def relevant(self):
         """{name: value} of the options that change what this method computes.
