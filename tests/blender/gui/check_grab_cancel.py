@@ -15,46 +15,19 @@ the exact rest shape, nothing printed; before that day's fix the cancel raised
 "nothing to refine" from the drag's timer.
 """
 
-import importlib
 import pathlib
 import subprocess
 import sys
 
-import addon_utils
 import bpy
 import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
-from timer_steps import step  # this folder, put on the path just above
+from timer_steps import bound_tube, positions, step  # this folder, on the path above
 
-MODULE = "bl_ext.user_default.laplace_deform"
-RINGS, SEGMENTS = 100, 200
 # A point inside the 3D Viewport of the default layout in a 1600 × 1000 window.
 VIEWPORT = (600, 400)
 MOUSE_STEPS = 10
-
-
-def positions(obj):
-    flat = np.empty(3 * len(obj.data.vertices))
-    obj.data.vertices.foreach_get("co", flat)
-    return flat.reshape(-1, 3)
-
-
-def tube():
-    angles = np.linspace(0.0, 2.0 * np.pi, SEGMENTS, endpoint=False)
-    heights = np.linspace(0.0, 4.0, RINGS)
-    ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
-    vertices = np.concatenate([np.column_stack([ring, np.full(SEGMENTS, z)]) for z in heights])
-    index = np.arange(RINGS * SEGMENTS).reshape(RINGS, SEGMENTS)
-    following = np.roll(index, -1, axis=1)
-    quads = np.stack([index[:-1], following[:-1], following[1:], index[1:]], axis=-1)
-    mesh = bpy.data.meshes.new("Tube")
-    mesh.from_pydata(vertices.tolist(), [], quads.reshape(-1, 4).tolist())
-    obj = bpy.data.objects.new("Tube", mesh)
-    bpy.context.scene.collection.objects.link(obj)
-    obj.vertex_groups.new(name="bottom").add(index[0].tolist(), 1.0, "REPLACE")
-    obj.vertex_groups.new(name="top").add(index[-1].tolist(), 1.0, "REPLACE")
-    return obj
 
 
 class Recorded:
@@ -78,25 +51,7 @@ def xdotool(*arguments):
 
 class Check:
     def __init__(self):
-        addon_utils.enable(MODULE, default_set=True)
-        self.refinement = importlib.import_module(MODULE + ".laplace_addon.blender.refinement")
-        for obj in list(bpy.data.objects):
-            bpy.data.objects.remove(obj)
-        self.obj = tube()
-        self.empty = bpy.data.objects.new("Handle", None)
-        bpy.context.scene.collection.objects.link(self.empty)
-        self.empty.location = (0.0, 0.0, 4.0)
-        settings = self.obj.laplace_deform
-        settings.anchor_group = "bottom"
-        settings.method = "arap"
-        handle = settings.handles.add()
-        handle.vertex_group = "top"
-        handle.empty = self.empty
-        bpy.context.view_layer.objects.active = self.obj
-        self.obj.select_set(True)
-        bpy.context.view_layer.update()
-        with bpy.context.temp_override(object=self.obj, active_object=self.obj):
-            assert bpy.ops.laplace.bind() == {"FINISHED"}
+        self.obj, self.empty, self.refinement = bound_tube()
         self.rest = positions(self.obj)
         self.bind_pose = np.array(self.empty.matrix_world)
         self.obj.select_set(False)

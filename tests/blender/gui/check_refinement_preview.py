@@ -22,74 +22,26 @@ reduced: "Converged" after 35 s, 35 shapes shown, the refined shape exactly the 
 starts cold; from the drag's shape it had landed 6.6e-2 of the diagonal away, after 83 s).
 """
 
-import importlib
 import math
 import pathlib
 import subprocess
 import sys
 import time
 
-import addon_utils
 import bpy
 import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
-from timer_steps import step  # this folder, put on the path just above
+from timer_steps import bound_tube, positions, step  # this folder, on the path above
 
-MODULE = "bl_ext.user_default.laplace_deform"
 ARGUMENTS = sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else []
 DRAG_MODEL = ARGUMENTS[0] if ARGUMENTS else "iterations"
-RINGS, SEGMENTS = 100, 200
 DRAG_STEPS = 12
-
-
-def positions(obj):
-    flat = np.empty(3 * len(obj.data.vertices))
-    obj.data.vertices.foreach_get("co", flat)
-    return flat.reshape(-1, 3)
-
-
-def tube():
-    angles = np.linspace(0.0, 2.0 * np.pi, SEGMENTS, endpoint=False)
-    heights = np.linspace(0.0, 4.0, RINGS)
-    ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
-    vertices = np.concatenate([np.column_stack([ring, np.full(SEGMENTS, z)]) for z in heights])
-    index = np.arange(RINGS * SEGMENTS).reshape(RINGS, SEGMENTS)
-    nxt = np.roll(index, -1, axis=1)
-    quads = np.stack([index[:-1], nxt[:-1], nxt[1:], index[1:]], axis=-1).reshape(-1, 4)
-    mesh = bpy.data.meshes.new("Tube")
-    mesh.from_pydata(vertices.tolist(), [], quads.tolist())
-    obj = bpy.data.objects.new("Tube", mesh)
-    bpy.context.scene.collection.objects.link(obj)
-    bottom = obj.vertex_groups.new(name="bottom")
-    bottom.add(index[0].tolist(), 1.0, "REPLACE")
-    top = obj.vertex_groups.new(name="top")
-    top.add(index[-1].tolist(), 1.0, "REPLACE")
-    return obj
 
 
 class Check:
     def __init__(self):
-        addon_utils.enable(MODULE, default_set=True)
-        self.refinement = importlib.import_module(MODULE + ".laplace_addon.blender.refinement")
-        for obj in list(bpy.data.objects):
-            bpy.data.objects.remove(obj)
-        self.obj = tube()
-        self.empty = bpy.data.objects.new("Handle", None)
-        bpy.context.scene.collection.objects.link(self.empty)
-        self.empty.location = (0.0, 0.0, 4.0)
-        settings = self.obj.laplace_deform
-        settings.anchor_group = "bottom"
-        settings.method = "arap"
-        settings.drag_model = DRAG_MODEL
-        handle = settings.handles.add()
-        handle.vertex_group = "top"
-        handle.empty = self.empty
-        bpy.context.view_layer.objects.active = self.obj
-        self.obj.select_set(True)
-        bpy.context.view_layer.update()
-        with bpy.context.temp_override(object=self.obj, active_object=self.obj):
-            assert bpy.ops.laplace.bind() == {"FINISHED"}
+        self.obj, self.empty, self.refinement = bound_tube(DRAG_MODEL)
         self.steps = 0
         self.solve_seconds = []
         self.shown = []
