@@ -336,7 +336,10 @@ class ArapSubspace:
         while True:
             covariances = state.covariances + self.covariance_basis @ coefficients
             components = _components(covariances)
-            rotations = closest_rotation_components(components, rotations)
+            # One Newton step from the last rotations, as the full local step takes
+            # (arap_energy.py): it never lowers tr(RᵀS), so the energy still never
+            # increases, and the fixed points are the exact local step's.
+            rotations = closest_rotation_components(components, rotations, step_tolerance=np.inf)
             energy = (
                 state.quadratic
                 + self.terms.rest_term
