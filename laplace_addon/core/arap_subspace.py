@@ -18,9 +18,10 @@ unknowns, so that any affine map of a region is in the span. Each of
 
 with L₂ the deformed-length Laplacian (arap_energy.py) and S_k the cluster's
 covariance, linear in q through a sparse (3·clusters, 4m) matrix K formed at
-bind. A local step is an SVD-free closest rotation per cluster, a global step
-a back-substitution with the dense 4m × 4m Gram matrix Ũᵀ L₂ Ũ: an iteration
-costs two products with K, nothing of the mesh's size.
+bind. A local step is one Newton step per cluster toward its closest rotation,
+from the last (rotations.py), a global step a product with the inverse of the
+dense 4m × 4m Gram matrix Ũᵀ L₂ Ũ: an iteration costs two products with K,
+nothing of the mesh's size.
 
 Consistency (a full-approximation correction, as in multigrid): the clusters
 make E_c stiffer than the full energy E, so the model alone would pull a
