@@ -26,7 +26,7 @@ from .checks import (
     selection_roles,
     triangles_of,
 )
-from .errors import DeformError
+from .errors import DeformError, unexpected
 from .guard import handlers_paused
 from .options import deform_options
 from .poses import (
@@ -272,8 +272,8 @@ def bind(obj, progress=None):
             solve_live(obj)
         except DeformError as error:  # bound all the same: the status says why it shows rest
             set_status(obj, str(error))
-        except MemoryError:
-            set_status(obj, f"cannot solve '{obj.name}': out of memory")
+        except MemoryError as error:
+            set_status(obj, str(unexpected(obj, error)))
     report(1.0)
     return binding
 

@@ -492,6 +492,7 @@ class LaplacianDeformer:
         """
         self._generation += 1
         self._refinable = None
+        self._fresh_stats()
         self._rest_shown()
 
     def _fresh_stats(self):
@@ -502,8 +503,7 @@ class LaplacianDeformer:
         self.stats.result, self.stats.converged, self.stats.last_step = "converged", True, 0.0
 
     def _rest_shown(self):
-        """The rest shape's stats, and no warm start left from an earlier deform."""
-        self._fresh_stats()
+        """The rest shape's energy, and no warm start left from an earlier deform."""
         self.stats.energy = 0.0
         if self._solver is not None:
             self._solver.reset()

@@ -7,7 +7,8 @@ extension and runs it under Xvfb.
 It binds a 20,000-vertex ARAP tube (bottom ring anchored, top ring a handle on an Empty),
 selects the Empty, and grabs it with real input (xdotool: G over the 3D Viewport, the mouse
 moved in steps, so that the mesh follows the drag live), then cancels the grab with Escape,
-which puts the Empty back at its bind pose. It prints one ``LAPLACE-CHECK`` line: how many
+which puts the Empty back at its bind pose, and moves the mouse on (a grab still running
+would move the Empty again). It prints one ``LAPLACE-CHECK`` line: how many
 interactive shapes the drag showed, whether the mesh is back at its exact rest shape, the
 panel's refinement label and status after the handles settled, and whether a traceback
 was printed (any fails the check). Blender 4.3.2, 2026-12-24: 5 shapes during the grab, then
@@ -73,11 +74,17 @@ class Check:
         self.moves += 1
         if self.moves > MOUSE_STEPS:
             xdotool("key", "Escape")
-            # Longer than the refinement's settling time, and a few of its slices.
-            bpy.app.timers.register(step(self.settled), first_interval=1.5)
+            bpy.app.timers.register(step(self.after_cancel), first_interval=0.3)
             return None
         xdotool("mousemove", VIEWPORT[0] + 25 * self.moves, VIEWPORT[1] - 15 * self.moves)
         return 0.15
+
+    def after_cancel(self):
+        """The mouse moved on after Escape: a grab still running would move the Empty."""
+        xdotool("mousemove", VIEWPORT[0] - 200, VIEWPORT[1] + 150)
+        # Longer than the refinement's settling time, and a few of its slices.
+        bpy.app.timers.register(step(self.settled), first_interval=1.5)
+        return None
 
     def settled(self):
         moved_away = len(self.shown) - 1
@@ -93,9 +100,17 @@ class Check:
             f"rest shape {rest}; label {label!r}; status {status!r}; traceback printed {raised}",
             flush=True,
         )
-        subprocess.run(["import", "-window", "root", "/tmp/laplace-grab-cancelled.png"])
-        bpy.ops.wm.quit_blender()
+        for window in bpy.context.window_manager.windows:
+            for area in window.screen.areas:
+                area.tag_redraw()
+        bpy.app.timers.register(step(screenshot), first_interval=0.5)
         return None
+
+
+def screenshot():
+    subprocess.run(["import", "-window", "root", "/tmp/laplace-grab-cancelled.png"])
+    bpy.ops.wm.quit_blender()
+    return None
 
 
 def start():
