@@ -57,7 +57,12 @@ class Runner:
     def __init__(self, case, tolerance=1e-5):
         self.case = case
         self.deformer = LaplacianDeformer(
-            case.vertices, case.triangles, case.fixed, case.handle, tolerance=tolerance
+            case.vertices,
+            case.triangles,
+            case.fixed,
+            case.handle,
+            tolerance=tolerance,
+            drag_model="iterations",  # the converged solve only: no reduced model to build
         )
         self.solver = self.deformer._solver
         self.local_targets = (case.targets - self.deformer._origin) / self.deformer._unit

@@ -23,13 +23,15 @@ import time
 
 import numpy as np
 
-from laplace_addon.core import LaplacianDeformer, options
+from laplace_addon.core import LaplacianDeformer
 from laplace_addon.core.rotations import rotation_from_vector, vector_from_rotation
 from laplace_addon.io import transforms
 
 from . import convergence, meshes
 
 DRAG_STEPS = 24
+# The two models compared ("auto" is one of them, by the mesh's size).
+DRAG_MODELS = ("iterations", "subspace")
 BOTSCH_SORKINE = ("bar", "cactus", "cylinder", "plane")
 # The local step's rotations refined to this step (rad): the energy to rounding.
 _EXACT_ROTATIONS = 1e-12
@@ -129,9 +131,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("cases", nargs="*", default=["tube-50k", "tube-100k", *BOTSCH_SORKINE])
     parser.add_argument("--steps", type=int, default=DRAG_STEPS)
-    parser.add_argument(
-        "--drag-model", nargs="+", default=["iterations"], choices=options.DRAG_MODELS
-    )
+    parser.add_argument("--drag-model", nargs="+", default=["iterations"], choices=DRAG_MODELS)
     args = parser.parse_args(argv)
     print(f"{'case':<12} {'model':<11} {'vertices':>9} {'step':>9} {'distance':>9} {'E/E*':>7}")
     for case in cases(args.cases):

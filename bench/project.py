@@ -66,7 +66,11 @@ UPDATE_METHODS = ("naive", "lse")
 LIVE_METHODS = (*UPDATE_METHODS, "arap", "subspace")
 # "subspace" is arap with the reduced drag model (drag_model="subspace").
 INTERACTIVE_METHODS = ("arap", "subspace")
-ENGINE_OPTIONS = {"subspace": {"method": "arap", "drag_model": "subspace"}}
+# Each drag model named, whatever "auto" would choose at the case's size.
+ENGINE_OPTIONS = {
+    "arap": {"drag_model": "iterations"},
+    "subspace": {"method": "arap", "drag_model": "subspace"},
+}
 # The drags measure scheduling (how many solves an update sequence costs), so
 # the cheapest method serves; coalescing is forced whatever its speed.
 DRAG_METHOD = "naive"

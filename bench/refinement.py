@@ -50,7 +50,9 @@ def drag_targets(case, steps):
 
 
 def measure(case, steps):
-    deformer = LaplacianDeformer(case.vertices, case.triangles, case.fixed, case.handle)
+    deformer = LaplacianDeformer(
+        case.vertices, case.triangles, case.fixed, case.handle, drag_model="iterations"
+    )
     targets = drag_targets(case, steps)
     drag_seconds = []
     for step_targets in targets:

@@ -11,8 +11,6 @@ import sys
 
 import numpy as np
 
-from laplace_addon.core.options import DRAG_MODELS
-
 from . import arap_convergence, convergence, interactive_shape, meshes, report
 from .timing import memory_in_fresh_process, sample, samples
 from .worker import system_class
@@ -122,7 +120,7 @@ def interactive_shapes(options):
     chosen += [case for case in map(interactive_shape.botsch_sorkine, models) if case is not None]
     rows = []
     for case in chosen:
-        for drag_model in DRAG_MODELS:
+        for drag_model in interactive_shape.DRAG_MODELS:
             log(f"interactive shape: {case.name}, {drag_model}")
             rows.append(interactive_shape.measure(case, drag_model=drag_model))
     return rows

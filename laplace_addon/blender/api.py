@@ -55,6 +55,7 @@ def bind(obj, progress=None):
     -------
     dict: object, unknowns, handles (count), overlap (anchor vertices that a
     handle took over), method, backend, lse_solver ("" unless ``lse``),
+    drag_model (what a drag runs, "iterations" or "subspace"; "" unless ``arap``),
     bind_seconds, symmetry (the mirror axis, "" when off), mirror_gap (the
     largest gap of the mirror match, a fraction of the bounding-box diagonal),
     and status: "" or why the Empties' current poses did not solve (bound all
@@ -71,6 +72,7 @@ def bind(obj, progress=None):
         "method": stats.method,
         "backend": stats.backend,
         "lse_solver": stats.lse_solver,
+        "drag_model": stats.drag_model,
         "bind_seconds": stats.bind_seconds,
         "symmetry": settings.symmetry_axis if settings.symmetry else "",
         "mirror_gap": settings.mirror_gap,

@@ -14,7 +14,7 @@ import textwrap
 
 import bpy
 
-from . import distortion, lifecycle, refinement
+from . import distortion, lifecycle, refinement, session
 
 # Pixels per character of the UI font at scale 1, on the wide side of its
 # average, and what a panel row spends on margins and an icon.
@@ -182,6 +182,11 @@ class LAPLACE_PT_arap(_SidebarPanel, bpy.types.Panel):
         drag = column.row()
         drag.active = settings.constraints == "hard"
         drag.prop(settings, "drag_model", expand=True)
+        chosen = _auto_drag_model(context.active_object)
+        if chosen:
+            note = column.row()
+            note.alignment = "RIGHT"
+            note.label(text=f"Auto: {chosen} at this size")
         # A checkbox across the whole width: its label would not fit beside it.
         # Uniform weights are never negative: shown, but inactive.
         weights_row = layout.row()
@@ -227,6 +232,15 @@ def _draw_handle(layout, context):
     wrapped_label(layout, context, f"Handle: {handle.vertex_group}", "GROUP_VERTEX")
     layout.prop(obj.laplace_deform, "live")
     _draw_state(layout, context, obj)
+
+
+def _auto_drag_model(obj):
+    """The label of the drag model "auto" chose for `obj`'s binding, or "" (not bound, not auto)."""
+    settings, binding = obj.laplace_deform, session.lookup_any(obj)
+    if settings.drag_model != "auto" or binding is None or not binding.deformer.stats.drag_model:
+        return ""
+    items = settings.bl_rna.properties["drag_model"].enum_items
+    return items[binding.deformer.stats.drag_model].name
 
 
 def _draw_state(layout, context, obj):

@@ -16,6 +16,7 @@ means "not recorded"; Add Handle, Bind and Apply record them.
 import bpy
 
 from ..core import CONSTRAINTS, METHODS, WEIGHTS
+from ..core.methods.arap import SUBSPACE_FROM
 from ..core.options import DRAG_MODELS, SOFT_WEIGHT_RANGE, default
 from ..core.symmetry import AXES, DEFAULT_TOLERANCE
 
@@ -34,6 +35,11 @@ _CONSTRAINT_ITEMS = {
 }
 
 _DRAG_MODEL_ITEMS = {
+    "auto": (
+        "Auto",
+        f"Full below {SUBSPACE_FROM:,} free vertices (neither anchor nor handle), where its "
+        "iterations keep up with a drag; Reduced from there on",
+    ),
     "iterations": (
         "Full",
         "While dragging, ARAP iterations on the whole mesh: close to the converged shape, "
@@ -48,9 +54,18 @@ _DRAG_MODEL_ITEMS = {
 }
 
 
-def _enum_items(names, labels):
+def _enum_items(names, labels, numbers=None):
     # The identifiers are the engine's own strings, so they pass straight through.
-    return [(name, *labels[name]) for name in names]
+    # A .blend stores an enum's number, not its name: `numbers` keeps those of an
+    # older list's items when a new one goes before them.
+    if numbers is None:
+        return [(name, *labels[name]) for name in names]
+    return [(name, *labels[name], "NONE", numbers[name]) for name in names]
+
+
+# "auto" joined the list first but is numbered last: files saved before it keep
+# their Full (0) and Reduced (1).
+_DRAG_MODEL_NUMBERS = {"iterations": 0, "subspace": 1, "auto": 2}
 
 
 class LaplaceHandle(bpy.types.PropertyGroup):
@@ -155,7 +170,7 @@ class LaplaceDeformSettings(bpy.types.PropertyGroup):
     drag_model: bpy.props.EnumProperty(
         name="Drag",
         description="ARAP with hard constraints: the shape shown while a handle is dragged",
-        items=_enum_items(DRAG_MODELS, _DRAG_MODEL_ITEMS),
+        items=_enum_items(DRAG_MODELS, _DRAG_MODEL_ITEMS, _DRAG_MODEL_NUMBERS),
         default=default("drag_model"),
     )
     symmetry: bpy.props.BoolProperty(

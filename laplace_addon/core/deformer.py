@@ -79,10 +79,11 @@ class DeformerStats:
     ``iterations`` are ``arap``'s Newton iterations of a converged solve or its
     L-BFGS iterations of an interactive one; ``converged`` whether the stopping
     rule held; ``last_step`` the last iteration's largest vertex move relative
-    to the bounding-box diagonal. With ``drag_model="subspace"`` an interactive
-    deform's ``iterations`` and ``energy_history`` are the reduced model's
-    (arap_subspace.py), whose size ``subspace_controls`` and
-    ``subspace_clusters`` give (0 without it).
+    to the bounding-box diagonal. ``drag_model`` is what ``arap``'s interactive
+    deforms run, "iterations" or "subspace" ("auto" resolved; "" for the other
+    methods); with "subspace" an interactive deform's ``iterations`` and
+    ``energy_history`` are the reduced model's (arap_subspace.py), whose size
+    ``subspace_controls`` and ``subspace_clusters`` give (0 without it).
     """
 
     method: str
@@ -114,6 +115,7 @@ class DeformerStats:
     result: str = ""
     converged: bool = False
     last_step: float = 0.0
+    drag_model: str = ""
     subspace_controls: int = 0
     subspace_clusters: int = 0
 
@@ -175,11 +177,13 @@ class LaplacianDeformer:
         back-substitution) or "auto" (iterative from 20,000 unknown vertices,
         unless `affine_groups` are given and their responses would not be kept)
     drag_model : ``arap`` with hard constraints only, what ``deform(...,
-        interactive=True)`` returns: "iterations" (the default: L-BFGS
-        iterations at full size) or "subspace" (a reduced model built at bind,
-        arap_subspace.py: ~128 blended affine controls and ~512 rotation
-        clusters, each drag step a few products of their size whatever the
-        mesh's; its shape is further from the converged one)
+        interactive=True)`` returns: "iterations" (L-BFGS iterations at full
+        size), "subspace" (a reduced model built at bind, arap_subspace.py:
+        ~128 blended affine controls and ~512 rotation clusters, each drag step
+        a few products of their size whatever the mesh's; its shape is further
+        from the converged one) or "auto" (the default: "subspace" from
+        ``methods.arap.SUBSPACE_FROM`` = 15,000 unknown vertices, where the
+        iterations would take ~0.1 s a frame; ``stats.drag_model`` says which)
 
     Raises
     ------
@@ -431,10 +435,11 @@ class LaplacianDeformer:
             a converged ``arap`` solve lands within its tolerance of the same
             minimum from either start
         interactive : ``arap`` only (the others ignore it): return a shape
-            fast enough for a drag instead of the converged one: by default
-            ``methods.arap.INTERACTIVE_ITERATIONS`` L-BFGS iterations from the
-            warm start, with ``drag_model="subspace"`` the reduced model's
-            (arap_subspace.py); ``stats.result`` says which was returned
+            fast enough for a drag instead of the converged one, as
+            ``stats.drag_model`` says: ``methods.arap.INTERACTIVE_ITERATIONS``
+            L-BFGS iterations from the warm start ("iterations") or the reduced
+            model's (arap_subspace.py, "subspace"); ``stats.result`` says which
+            shape was returned
 
         Returns
         -------

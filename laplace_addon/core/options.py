@@ -25,7 +25,7 @@ WEIGHTS = ("cotangent", "uniform")
 CONSTRAINTS = ("hard", "soft")
 INITIAL_GUESSES = ("harmonic", "rest")
 LSE_SOLVERS = ("auto", "direct", "iterative")
-DRAG_MODELS = ("iterations", "subspace")
+DRAG_MODELS = ("auto", "iterations", "subspace")
 
 # A soft constraint's penalty soft_weight² ‖v′ − u‖² sits beside the
 # row-normalized Laplacian's O(1) entries: far below this range the penalty no
@@ -77,9 +77,10 @@ class DeformOptions:
         False, "arap, cotangent: keep obtuse angles' negative weights as libigl does"
     )
     drag_model: str = _option(
-        "iterations",
+        "auto",
         "arap: a drag's interactive shape from full-size L-BFGS iterations, or from a reduced "
-        "model built at bind (subspace: far faster on large meshes, further from converged)",
+        "model built at bind (subspace: far faster on large meshes, further from converged); "
+        "auto: the reduced model from 15,000 unknown vertices",
         DRAG_MODELS,
     )
 

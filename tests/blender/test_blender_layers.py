@@ -125,6 +125,11 @@ def test_scripts_bind_reset_apply_and_unbind_without_an_operator_context(addon):
     info = laplace_addon.bind(obj)
     assert info["object"] == "Strip" and info["handles"] == 1 and info["status"] == ""
     assert info["unknowns"] > 0 and obj.laplace_deform.is_bound
+    assert info["drag_model"] == ""  # lse has no drag model; arap names what it runs
+    obj.laplace_deform.method = "arap"
+    assert laplace_addon.bind(obj)["drag_model"] == "iterations"  # "auto" at this size
+    obj.laplace_deform.method = "lse"
+    assert laplace_addon.bind(obj)["drag_model"] == ""
     empty.location.z += 1.0
     bpy.context.view_layer.update()
     np.testing.assert_allclose(

@@ -4,7 +4,8 @@ import collections
 
 import bpy
 
-from laplace_addon.blender import handlers, scheduler
+from laplace_addon.blender import handlers, properties, scheduler
+from laplace_addon.core.methods import arap
 
 from .conftest import activate
 from .layouts import RecordingLayout
@@ -190,3 +191,33 @@ def test_a_wider_sidebar_wraps_the_status_over_fewer_lines(bound_strip):
         return sum(1 for text in labels(draw_panel(sidebar_context(obj, width))) if "word" in text)
 
     assert status_lines(220) > status_lines(600) >= 2
+
+
+def draw_arap_panel():
+    calls = []
+    panel = type("PanelStandIn", (), {"layout": RecordingLayout(calls)})()
+    bpy.types.LAPLACE_PT_arap.draw(panel, bpy.context)
+    return labels(calls)
+
+
+def test_the_arap_panel_says_what_auto_chose_for_the_binding(bound_strip, monkeypatch):
+    obj, _ = bound_strip
+    settings = obj.laplace_deform
+    assert settings.drag_model == "auto"
+    assert "Auto: Full at this size" in draw_arap_panel()
+    monkeypatch.setattr(arap, "SUBSPACE_FROM", 1)
+    assert bpy.ops.laplace.bind() == {"FINISHED"}
+    assert "Auto: Reduced at this size" in draw_arap_panel()
+    settings.drag_model = "subspace"  # named, not chosen: nothing to say
+    assert not any(text.startswith("Auto:") for text in draw_arap_panel())
+
+
+def test_the_drag_models_keep_the_numbers_files_store(addon):
+    # A .blend stores an enum's number: files saved before "auto" hold Full as 0 and
+    # Reduced as 1, and must read back as those.
+    items = properties.LaplaceDeformSettings.bl_rna.properties["drag_model"].enum_items
+    assert {item.identifier: item.value for item in items} == {
+        "auto": 2,
+        "iterations": 0,
+        "subspace": 1,
+    }

@@ -5,6 +5,7 @@ import pytest
 
 from laplace_addon.core import LaplacianDeformer
 from laplace_addon.core.arap_subspace import ArapSubspace
+from laplace_addon.core.methods import arap
 from tests.meshes import diagonal, tube, twisted_targets
 
 
@@ -179,3 +180,42 @@ def test_the_model_is_the_same_at_every_bind():
 def test_unknown_drag_model_is_refused(small_tube):
     with pytest.raises(ValueError, match="drag_model"):
         LaplacianDeformer(*small_tube, method="arap", drag_model="fast")
+
+
+def test_auto_takes_the_reduced_model_from_its_size():
+    # 150 rings of 100: 14,800 unknowns below SUBSPACE_FROM, 15,000 at it (one ring more).
+    for rings, expected in ((150, "iterations"), (152, "subspace")):
+        vertices, faces, index = tube(rings=rings, segments=100, height=20.0)
+        deformer = LaplacianDeformer(vertices, faces, index[0], index[-1])
+        unknowns = len(deformer.unknown)
+        assert (unknowns >= arap.SUBSPACE_FROM) == (expected == "subspace")
+        assert deformer.options.drag_model == "auto"
+        assert deformer.stats.drag_model == expected
+        assert (deformer.stats.subspace_controls > 0) == (expected == "subspace")
+
+
+def test_auto_runs_what_it_names(small_tube, monkeypatch):
+    vertices, _, _, handles = small_tube
+    targets = twisted_targets(vertices, handles, degrees=60)
+    for threshold, model in ((len(vertices), "iterations"), (1, "subspace")):
+        monkeypatch.setattr(arap, "SUBSPACE_FROM", threshold)
+        chosen = LaplacianDeformer(*small_tube, drag_model="auto")
+        named = LaplacianDeformer(*small_tube, drag_model=model)
+        assert chosen.stats.drag_model == named.stats.drag_model == model
+        shape = chosen.deform(targets, interactive=True)
+        assert chosen.stats.result == "interactive"
+        assert np.array_equal(shape, named.deform(targets, interactive=True))
+        # Without the flag both converge, whatever the drag model.
+        np.testing.assert_allclose(
+            chosen.deform(targets), named.deform(targets), atol=1e-4 * diagonal(vertices)
+        )
+
+
+def test_auto_keeps_the_iterations_with_soft_constraints_and_names_none_elsewhere(
+    small_tube, monkeypatch
+):
+    monkeypatch.setattr(arap, "SUBSPACE_FROM", 1)
+    soft = LaplacianDeformer(*small_tube, constraints="soft")
+    assert soft.stats.drag_model == "iterations" and soft.stats.subspace_controls == 0
+    for method in ("naive", "lse"):
+        assert LaplacianDeformer(*small_tube, method=method).stats.drag_model == ""

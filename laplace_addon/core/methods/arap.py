@@ -63,6 +63,14 @@ INTERACTIVE_ITERATIONS = 10
 # ``drag_model="subspace"``: the reduced model's local/global iterations per deform
 # at most (each costs two products with its (3·clusters, 4·controls) matrix).
 SUBSPACE_ITERATIONS = 4
+# ``drag_model="auto"`` builds the reduced model from this many unknowns: there
+# the interactive iterations take ~0.1 s a frame (tubes, engine alone, 2 shared
+# cores: 57 ms at 5k vertices, 96 ms at 10k, 115 ms at 15k, 131 ms at 20k and
+# 271 ms at 30k, against the reduced model's 9–12 ms at all five), while below
+# it they stay that interactive and far closer to the converged shape (after the
+# Botsch–Sorkine drags of 5–6k vertices: 1.01–1.04 times its energy, against
+# 1.9–2.8 for the reduced model).
+SUBSPACE_FROM = 15_000
 # The converged solve's first phase: L-BFGS until an iteration lowers the energy
 # by less than this fraction of it, for at most this many iterations. Back-
 # substitutions (L-BFGS + Newton + CG iterations) against Newton from the start:
@@ -86,6 +94,16 @@ def connected_groups(members, edges, vertex_count):
     _, labels = connected_components(graph, directed=False)
     _, groups = np.unique(labels[members], return_inverse=True)
     return groups
+
+
+def drag_model(options, unknown_count):
+    """What an interactive deform runs: "iterations" or "subspace" (``options.drag_model``
+    resolved: "auto" by the size, hard constraints only for the reduced model)."""
+    if options.constraints != "hard":
+        return "iterations"
+    if options.drag_model == "auto":
+        return "subspace" if unknown_count >= SUBSPACE_FROM else "iterations"
+    return options.drag_model
 
 
 class ArapSolver:
@@ -112,7 +130,8 @@ class ArapSolver:
             self.terms, self.system.matrix, problem.unknown, len(rest)
         )
         self.subspace = None
-        if options.drag_model == "subspace" and options.constraints == "hard":
+        stats.drag_model = drag_model(options, len(problem.unknown))
+        if stats.drag_model == "subspace":
             groups, count = self.handle_groups, int(self.handle_groups.max()) + 1
             if problem.affine_groups is not None:
                 groups, count = problem.affine_groups, problem.affine_group_count
