@@ -262,11 +262,22 @@ class ArapSubspace:
         kept = eigenvalues > _NULL * eigenvalues.max()
         self.gram_inverse = (eigenvectors[:, kept] / eigenvalues[kept]) @ eigenvectors[:, kept].T
         self._covariance_basis_t = self.covariance_basis.T.tocsr()
-        # Each group's affine fit: (4, 4) inverse normal matrices of its handles' x̃.
+        # Each group's affine fit of its handles' motion m, (XᵀX)⁺ Xᵀ m with X its handles'
+        # rows x̃ = (p, 1): linear in m, kept as one sparse (4g, h) matrix whose row
+        # 4g + k has group g's entries, so that a frame fits with one product.
         homogeneous = np.hstack([handle_rest, np.ones((len(handles), 1))])
         normal = scatter_sum(groups, homogeneous[:, :, None] * homogeneous[:, None, :], group_count)
-        self._fit = np.linalg.pinv(normal)
-        self._homogeneous = homogeneous
+        fit_rows = np.einsum("hkl,hl->hk", np.linalg.pinv(normal)[groups], homogeneous)
+        self._fit = sp.csr_matrix(
+            (
+                fit_rows.ravel(),
+                (
+                    (4 * groups[:, None] + np.arange(4)).ravel(),
+                    np.repeat(np.arange(len(groups)), 4),
+                ),
+            ),
+            shape=(4 * group_count, len(groups)),
+        )
         self.state = None
 
     def _skinning_basis(self, weights, control_vertices, spacing):
@@ -390,13 +401,7 @@ class ArapSubspace:
         moved = targets - state.targets
         if not moved.any():
             return
-        fitted = np.einsum(
-            "gkl,gla->gka",
-            self._fit,
-            scatter_sum(
-                self.groups, self._homogeneous[:, :, None] * moved[:, None, :], self.group_count
-            ),
-        ).reshape(-1, 3)
+        fitted = self._fit @ moved
         residual = moved - self.motion_basis @ fitted
         if np.abs(residual).max() <= _AFFINE_RESIDUAL * max(np.abs(moved).max(), 1.0):
             state.base += self.responses @ fitted

@@ -263,6 +263,9 @@ class LaplacianDeformer:
         # not at every deform (a gather by index costs a drag's frame what a whole
         # pass over the array does several times over).
         self._unknown_rest = self.rest[self.unknown]
+        # The unknowns' entries of the flattened (n, 3) positions: a result written
+        # through these is twice as fast as by rows (0.7 against 1.5 ms at 100k).
+        self._unknown_entries = (3 * self.unknown[:, None] + np.arange(3)).ravel()
         self._solver = None
         self._generation = 0  # deforms and finished refinements so far
         self._refinable = None  # (targets, local targets) of an interactive arap result
@@ -473,7 +476,7 @@ class LaplacianDeformer:
                         displacement = solver.deform_affine(local_targets, transforms, warm_start)
                     else:
                         displacement = solver.deform(local_targets, warm_start, interactive)
-                    positions[self.unknown] = self._unknown_positions(displacement)
+                    self._write_unknowns(positions, displacement)
             except FloatingPointError as error:
                 solver.reset()
                 raise _too_far(local_targets, error) from error
@@ -549,7 +552,7 @@ class LaplacianDeformer:
         def positions_of(displacement):
             positions = self.rest.copy()
             positions[self.handles] = targets
-            positions[self.unknown] = self._unknown_positions(displacement)
+            self._write_unknowns(positions, displacement)
             return positions
 
         def preview():
@@ -574,11 +577,12 @@ class LaplacianDeformer:
             pieces, finish, current, lambda error: _too_far(local_targets, error), preview
         )
 
-    def _unknown_positions(self, displacement):
-        """The unknowns' (u, 3) positions for the solvers' (u, 3) `displacement` (not modified)."""
-        positions = displacement * self._unit
-        positions += self._unknown_rest
-        return positions
+    def _write_unknowns(self, positions, displacement):
+        """Set the unknowns' rows of `positions` (n, 3) from the solvers' (u, 3) `displacement`
+        (not modified)."""
+        moved = displacement * self._unit
+        moved += self._unknown_rest
+        positions.reshape(-1)[self._unknown_entries] = moved.reshape(-1)
 
     def _energies_to_mesh_units(self):
         # Energies are quadratic in lengths: back from the solvers' frame.
