@@ -17,9 +17,11 @@ import bpy
 from . import distortion, lifecycle, refinement, session
 
 # Pixels per character of the UI font at scale 1, on the wide side of its
-# average, and what a panel row spends on margins and an icon.
+# average, and what a panel row spends on margins, an icon and the sidebar's
+# strip of tabs, which the region's width includes (Blender 4.3: a label of 39
+# characters was cut off in a region 277 px wide, with 40 px for all of them).
 CHARACTER_PIXELS = 6.0
-ROW_MARGIN_PIXELS = 40.0
+ROW_MARGIN_PIXELS = 72.0
 # Blender's sidebar width at scale 1, for a region that reports none (a script's context).
 SIDEBAR_PIXELS = 220.0
 
@@ -181,7 +183,8 @@ class LAPLACE_PT_arap(_SidebarPanel, bpy.types.Panel):
         column.prop(settings, "tolerance")
         drag = column.row()
         drag.active = settings.constraints == "hard"
-        drag.prop(settings, "drag_model", expand=True)
+        # A menu, as Method's: three buttons would cut Reduced short at the default width.
+        drag.prop(settings, "drag_model")
         chosen = _auto_drag_model(context.active_object)
         if chosen:
             note = column.row()

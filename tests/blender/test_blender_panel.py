@@ -148,6 +148,13 @@ def assert_nothing_cut_off(calls):
             text = shown_text(kind, args, kwargs)
             limit = SPLIT_LABEL_CHARACTERS if kwargs["split"] else ROW_CHARACTERS
             assert len(text) <= limit, (text, kwargs["split"])
+            if kwargs.get("expand"):
+                # An expanded enum's items share the field's width, a margin each (in
+                # Blender 4.3: Full and Reduced fit two to a row, Reduced not three).
+                field = ROW_CHARACTERS - (SPLIT_LABEL_CHARACTERS if kwargs["split"] else 0)
+                items = args[0].bl_rna.properties[args[1]].enum_items
+                for item in items:
+                    assert len(item.name) <= field // len(items) - 1, (args[1], item.name)
         elif kind == "operator":
             alone = buttons_per_layout[kwargs["layout"]] == 1
             limit = ROW_CHARACTERS if alone else BUTTON_CHARACTERS
@@ -172,7 +179,7 @@ def test_nothing_is_cut_off_at_the_default_sidebar_width(bound_strip):
     assert "Solver settings changed:" in " ".join(shown)
     # The status is wrapped, word for word, over several lines.
     start = next(number for number, text in enumerate(shown) if text.startswith("handle 1"))
-    lines = shown[start : start + 4]
+    lines = shown[start : start + 6]
     assert " ".join(lines).startswith(status) and len(lines) >= 3
     assert {"keep_negative_weights", "empty"} <= {
         args[1] for kind, args, _ in calls if kind == "prop"

@@ -15,13 +15,16 @@ frame change); it takes screenshots to /tmp (``import -window root``) mid-refine
 after, and quits with status 0. Blender 4.3.2, 2026-12-22: 25 shapes shown over 18 s, the
 refined shape 4e-6 of the diagonal from the cold one.
 
-``-- subspace`` after the script (``run_check.sh check_refinement_preview "label 'Converged'"
-subspace``) drags with the reduced model (the ARAP panel's Drag: Reduced) instead; the line
-also gives the median of the drag's solve times (the panel's). Blender 4.3.2, 2026-12-22,
-reduced: "Converged" after 35 s, 35 shapes shown, the refined shape exactly the cold one (it
-starts cold; from the drag's shape it had landed 6.6e-2 of the diagonal away, after 83 s).
+``-- auto`` drags as a new user does (the default: on this tube the reduced model, which the
+line names). ``-- subspace`` after the script (``run_check.sh check_refinement_preview "label
+'Converged'" subspace``) drags with the reduced model (the ARAP panel's Drag: Reduced) instead;
+the line also gives the median of the drag's solve times (the panel's). Blender 4.3.2,
+2026-12-22, reduced: "Converged" after 35 s, 35 shapes shown, the refined shape exactly the
+cold one (it starts cold; from the drag's shape it had landed 6.6e-2 of the diagonal away,
+after 83 s).
 """
 
+import importlib
 import math
 import pathlib
 import subprocess
@@ -32,7 +35,7 @@ import bpy
 import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
-from timer_steps import bound_tube, positions, step  # this folder, on the path above
+from timer_steps import MODULE, bound_tube, positions, step  # this folder, on the path above
 
 ARGUMENTS = sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else []
 DRAG_MODEL = ARGUMENTS[0] if ARGUMENTS else "iterations"
@@ -81,6 +84,10 @@ class Check:
             if elapsed < 120.0:
                 return 0.1
         refined = now
+        # What the drag ran ("auto" resolved), as the ARAP panel says it.
+        session = importlib.import_module(MODULE + ".laplace_addon.blender.session")
+        binding = session.lookup_any(self.obj)
+        self.chosen = binding.deformer.stats.drag_model
         subprocess.run(["import", "-window", "root", "/tmp/laplace-converged.png"])
         bpy.context.scene.frame_set(bpy.context.scene.frame_current)  # cold, converged
         cold = positions(self.obj)
@@ -90,7 +97,8 @@ class Check:
             f"LAPLACE-CHECK label {label!r} after {elapsed:.1f} s; {previews} shapes shown "
             f"while refining; refined vs cold converged {np.abs(refined - cold).max() / size:.1e} "
             f"of the diagonal; drag's shape vs refined "
-            f"{np.abs(self.shown[0] - refined).max() / size:.1e}; drag model {DRAG_MODEL}, "
+            f"{np.abs(self.shown[0] - refined).max() / size:.1e}; drag model {DRAG_MODEL} "
+            f"({self.chosen}), "
             f"median step solve {1000 * np.median(self.solve_seconds):.1f} ms",
             flush=True,
         )
