@@ -119,11 +119,13 @@ class Project:
     def deformer(self, method, **options):
         """Bound as the extension binds: the handle is one group moved by an affine map."""
         options = {"method": method, **ENGINE_OPTIONS.get(method, {}), **options}
-        return LaplacianDeformer(
+        deformer = LaplacianDeformer(
             self.case.vertices, self.case.triangles, self.case.fixed, self.case.handle,
             affine_groups=np.zeros(len(self.case.handle), dtype=np.int64),
             backend=self.backend, **options,
         )  # fmt: skip
+        deformer.prepare_drag()  # as the extension's Bind does
+        return deformer
 
     def _floor_matrix(self, kind):
         laplacian = cotangent_laplacian(self.case.vertices, self.case.triangles)

@@ -178,10 +178,11 @@ class LaplacianDeformer:
         unless `affine_groups` are given and their responses would not be kept)
     drag_model : ``arap`` with hard constraints only, what ``deform(...,
         interactive=True)`` returns: "iterations" (L-BFGS iterations at full
-        size), "subspace" (a reduced model built at bind, arap_subspace.py:
-        ~128 blended affine controls and ~512 rotation clusters, each drag step
-        a few products of their size whatever the mesh's; its shape is further
-        from the converged one) or "auto" (the default: "subspace" from
+        size), "subspace" (a reduced model, arap_subspace.py, built by
+        ``prepare_drag`` or the first interactive deform: ~128 blended affine
+        controls and ~512 rotation clusters, each drag step a few products of
+        their size whatever the mesh's; its shape is further from the converged
+        one) or "auto" (the default: "subspace" from
         ``methods.arap.SUBSPACE_FROM`` = 15,000 unknown vertices, where the
         iterations would take ~0.1 s a frame; ``stats.drag_model`` says which)
 
@@ -487,6 +488,17 @@ class LaplacianDeformer:
         self.stats.solve_seconds = time.perf_counter() - start
         self.stats.max_residual = self.residual(positions, targets)
         return positions
+
+    def prepare_drag(self):
+        """Build now what interactive deforms need, so that a drag's first frame does not wait.
+
+        ``arap``'s reduced model when ``stats.drag_model`` is "subspace" (otherwise
+        nothing): built at the first ``deform(..., interactive=True)`` if not here,
+        so that a caller that never drags does not pay for it. Its time joins
+        ``stats.bind_seconds``. The extension's Bind calls this.
+        """
+        if self._solver is not None and hasattr(self._solver, "prepare_drag"):
+            self.stats.bind_seconds += self._solver.prepare_drag()
 
     def forget_warm_start(self):
         """Take the rest shape as the one shown, as a deform with every handle at rest does.

@@ -4,7 +4,7 @@ import collections
 
 import bpy
 
-from laplace_addon.blender import handlers, properties, scheduler
+from laplace_addon.blender import handlers, properties, scheduler, session
 from laplace_addon.core.methods import arap
 
 from .conftest import activate
@@ -215,6 +215,8 @@ def test_the_arap_panel_says_what_auto_chose_for_the_binding(bound_strip, monkey
     monkeypatch.setattr(arap, "SUBSPACE_FROM", 1)
     assert bpy.ops.laplace.bind() == {"FINISHED"}
     assert "Auto: Reduced at this size" in draw_arap_panel()
+    # Bind built the reduced model, so that the first drag does not wait for it.
+    assert session.lookup_any(obj).deformer.stats.subspace_controls > 0
     settings.drag_model = "subspace"  # named, not chosen: nothing to say
     assert not any(text.startswith("Auto:") for text in draw_arap_panel())
 

@@ -191,7 +191,31 @@ def test_auto_takes_the_reduced_model_from_its_size():
         assert (unknowns >= arap.SUBSPACE_FROM) == (expected == "subspace")
         assert deformer.options.drag_model == "auto"
         assert deformer.stats.drag_model == expected
+        assert deformer.stats.subspace_controls == 0  # built on first need only
+        deformer.prepare_drag()
         assert (deformer.stats.subspace_controls > 0) == (expected == "subspace")
+
+
+def test_the_reduced_model_is_built_on_first_need(small_tube):
+    vertices, _, _, handles = small_tube
+    targets = twisted_targets(vertices, handles, degrees=60)
+    lazy = subspace_deformer(small_tube)
+    lazy.deform(targets)  # converged: no reduced model needed
+    assert lazy._solver.subspace is None and lazy.stats.subspace_controls == 0
+    lazy.deform(targets, interactive=True)  # the first drag builds it
+    assert lazy.stats.result == "interactive" and lazy.stats.subspace_controls > 0
+    # Bind's prepare_drag builds it ahead, once, and counts its time in the bind's.
+    prepared = subspace_deformer(small_tube)
+    before = prepared.stats.bind_seconds
+    prepared.prepare_drag()
+    model = prepared._solver.subspace
+    assert model is not None and prepared.stats.bind_seconds > before
+    prepared.prepare_drag()
+    assert prepared._solver.subspace is model
+    fresh = subspace_deformer(small_tube)
+    assert np.array_equal(
+        prepared.deform(targets, interactive=True), fresh.deform(targets, interactive=True)
+    )
 
 
 def test_auto_runs_what_it_names(small_tube, monkeypatch):

@@ -38,6 +38,8 @@ returns the (u, 3) displacement of the unknowns; ``stats`` gets what was
 returned (``result``), the iterations and the energy history.
 """
 
+import time
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
@@ -129,24 +131,10 @@ class ArapSolver:
         self.hessian = arap_newton.ReducedHessian(
             self.terms, self.system.matrix, problem.unknown, len(rest)
         )
+        # The reduced model is built on first need (``prepare_drag``): a caller that
+        # never drags (a script, the CLI, a render) does not pay for it.
         self.subspace = None
         stats.drag_model = drag_model(options, len(problem.unknown))
-        if stats.drag_model == "subspace":
-            groups, count = self.handle_groups, int(self.handle_groups.max()) + 1
-            if problem.affine_groups is not None:
-                groups, count = problem.affine_groups, problem.affine_group_count
-            self.subspace = ArapSubspace(
-                rest,
-                edges,
-                problem.unknown,
-                problem.handles,
-                self.terms,
-                self.system,
-                groups,
-                count,
-            )
-            stats.subspace_controls = self.subspace.control_count
-            stats.subspace_clusters = self.subspace.cluster_count
         self.previous = None
         self.previous_targets = None
 
@@ -172,10 +160,37 @@ class ArapSolver:
         self.previous = None
         self.previous_targets = None
 
+    def prepare_drag(self):
+        """Build the reduced model if ``stats.drag_model`` is "subspace" and it is not built yet.
+
+        Returns the seconds it took (0 when there was nothing to build).
+        """
+        if self.stats.drag_model != "subspace" or self.subspace is not None:
+            return 0.0
+        start = time.perf_counter()
+        problem = self.problem
+        groups, count = self.handle_groups, int(self.handle_groups.max()) + 1
+        if problem.affine_groups is not None:
+            groups, count = problem.affine_groups, problem.affine_group_count
+        self.subspace = ArapSubspace(
+            problem.rest,
+            problem.edges,
+            problem.unknown,
+            problem.handles,
+            self.terms,
+            self.system,
+            groups,
+            count,
+        )
+        self.stats.subspace_controls = self.subspace.control_count
+        self.stats.subspace_clusters = self.subspace.cluster_count
+        return time.perf_counter() - start
+
     def deform(self, targets, warm_start=True, interactive=False):
         """The converged displacement, or with `interactive` INTERACTIVE_ITERATIONS'."""
         stats = self.stats
-        if interactive and self.subspace is not None:
+        if interactive and self.stats.drag_model == "subspace":
+            self.prepare_drag()
             return self._subspace_deform(targets, warm_start)
         state = self._start(targets, warm_start)
         if interactive:
