@@ -239,6 +239,10 @@ def bind(obj, progress=None):
             mirror,
             symmetry_of(settings),
         )
+        # Bind builds what a drag needs, so that the first drag's frame does not wait;
+        # a rebind from the file (loading, undo, a changed setting) leaves it to
+        # the first drag, which may never come.
+        binding.deformer.prepare_drag()
     except ValueError as error:
         raise DeformError(f"cannot bind '{obj.name}': {error}") from error
     report(0.9)

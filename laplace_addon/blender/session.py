@@ -64,7 +64,6 @@ class Binding:
             affine_groups=constraints.handle_ids,
             **options.as_dict(),
         )
-        deformer.prepare_drag()  # a live binding is dragged: its first frame must not wait
         kept = None if mirror is None else kept_vertices(constraints, len(deformer.rest))
         return cls(
             deformer, constraints, topology, handle_count, options, mirror, symmetry, kept=kept
