@@ -15,6 +15,7 @@ from mathutils import Euler
 
 import laplace_addon
 from laplace_addon.blender import lifecycle, mesh_io, refinement, scheduler
+from laplace_addon.core.methods import arap
 from laplace_addon.core.refinement import EXPECTED_MARGIN, Refinement
 
 from .test_blender_panel import draw_panel, labels
@@ -342,3 +343,16 @@ def test_a_defect_in_a_refinement_ends_it_keeps_the_shape_and_says_why(
         "the system console has the details"
     )
     assert "RuntimeError: a defect" in capfd.readouterr().err
+
+
+def test_a_rebind_from_the_file_builds_the_reduced_model_at_the_first_drag(
+    bound_strip, interactive, monkeypatch
+):
+    obj, empty = bound_strip
+    monkeypatch.setattr(arap, "SUBSPACE_FROM", 1)  # "auto" takes the reduced model here
+    assert bpy.ops.laplace.bind() == {"FINISHED"}
+    assert stats(obj).drag_model == "subspace" and stats(obj).subspace_controls > 0
+    lifecycle.rebind_from_file(obj)  # as after loading the file, or an undo
+    assert stats(obj).drag_model == "subspace" and stats(obj).subspace_controls == 0
+    drag(empty, 1.0)
+    assert stats(obj).result == "interactive" and stats(obj).subspace_controls > 0
