@@ -243,3 +243,22 @@ def test_auto_keeps_the_iterations_with_soft_constraints_and_names_none_elsewher
     assert soft.stats.drag_model == "iterations" and soft.stats.subspace_controls == 0
     for method in ("naive", "lse"):
         assert LaplacianDeformer(*small_tube, method=method).stats.drag_model == ""
+
+
+def test_a_reduced_model_out_of_memory_leaves_drags_to_the_iterations(small_tube, monkeypatch):
+    vertices, _, _, handles = small_tube
+    targets = twisted_targets(vertices, handles, degrees=60)
+    deformer = subspace_deformer(small_tube)
+
+    def no_room(*_args, **_kwargs):
+        raise MemoryError
+
+    monkeypatch.setattr(arap, "ArapSubspace", no_room)
+    with pytest.raises(MemoryError):
+        deformer.deform(targets, interactive=True)
+    assert deformer.stats.drag_model == "iterations"
+    # The next frame runs the full iterations, with no second attempt at the model.
+    shape = deformer.deform(targets, interactive=True)
+    assert deformer.stats.result == "interactive"
+    assert deformer.stats.iterations == arap.INTERACTIVE_ITERATIONS
+    assert np.abs(shape[handles] - targets).max() < 1e-12

@@ -172,16 +172,22 @@ class ArapSolver:
         groups, count = self.handle_groups, int(self.handle_groups.max()) + 1
         if problem.affine_groups is not None:
             groups, count = problem.affine_groups, problem.affine_group_count
-        self.subspace = ArapSubspace(
-            problem.rest,
-            problem.edges,
-            problem.unknown,
-            problem.handles,
-            self.terms,
-            self.system,
-            groups,
-            count,
-        )
+        try:
+            self.subspace = ArapSubspace(
+                problem.rest,
+                problem.edges,
+                problem.unknown,
+                problem.handles,
+                self.terms,
+                self.system,
+                groups,
+                count,
+            )
+        except MemoryError:
+            # No room for the model beside the bind: drags run the full iterations,
+            # which need none, instead of failing the same way at every frame.
+            self.stats.drag_model = "iterations"
+            raise
         self.stats.subspace_controls = self.subspace.control_count
         self.stats.subspace_clusters = self.subspace.cluster_count
         return time.perf_counter() - start
