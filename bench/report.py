@@ -127,7 +127,17 @@ INTERACTIVE_ENERGY_LIMIT = 1.5
 # (the Blender layer's SLICE_SECONDS, whose module imports bpy, which this one must not).
 REFINEMENT_LIMIT_S = 3.0
 SLICE_LIMIT_MS = 1000.0 / 30.0
-MEMORY_LIMIT_MB = 2048.0
+# Peak memory of the scan's binds: (phase, target, limit in MiB); the reduced
+# model's is issue 12's "igea's bind within 1 GB peak".
+MEMORY_TARGETS = (
+    ("project.bind_lse", "peak memory, lse bind of the scan ≤ 2 GB (MiB)", 2048.0),
+    ("project.bind_arap", "peak memory, arap bind of the scan ≤ 2 GB (MiB)", 2048.0),
+    (
+        "project.bind_subspace",
+        "peak memory, arap bind with the reduced model of the scan ≤ 1 GB (MiB)",
+        1024.0,
+    ),
+)
 CONVERGENCE_LIMIT = 25
 
 
@@ -191,21 +201,13 @@ def targets(
         values = {case["name"]: case["ratios"][key] for case in large if key in case["ratios"]}
         missing = f"no case with ≥ {TARGET_MIN_VERTICES} vertices"
         result.append(_target(name, limit, values, missing))
-    for method in ("lse", "arap"):
-        phase = f"project.bind_{method}"
+    for phase, label, limit in MEMORY_TARGETS:
         values = {
             case["name"]: case["phases"][phase]["peak_mb"]
             for case in cases
             if case["kind"] == "scan" and "peak_mb" in case["phases"].get(phase, {})
         }
-        result.append(
-            _target(
-                f"peak memory, {method} bind of the scan ≤ 2 GB (MiB)",
-                MEMORY_LIMIT_MB,
-                values,
-                "no scan measured with memory",
-            )
-        )
+        result.append(_target(label, limit, values, "no scan measured with memory"))
     values = {}
     for name, run in convergence.items():
         if isinstance(run, dict) and "iterations_to_reference" in run:

@@ -246,6 +246,16 @@ def test_targets_of_a_focused_run_without_the_bind_phases_of_a_scan():
     assert memory["values"] == {} and memory["met"] is None
 
 
+def test_the_scan_binds_memory_targets_have_their_own_limits():
+    peaks = {"project.bind_arap": 1500.0, "project.bind_subspace": 1500.0}
+    phases = {phase: {"median_s": 1.0, "peak_mb": peak} for phase, peak in peaks.items()}
+    scan = {"name": "igea", "kind": "scan", "vertices": 134_345, "ratios": {}, "phases": phases}
+    by_name = {t["target"]: t for t in report.targets([scan], {}, ())}
+    assert by_name["peak memory, arap bind of the scan ≤ 2 GB (MiB)"]["met"] is True
+    reduced = by_name["peak memory, arap bind with the reduced model of the scan ≤ 1 GB (MiB)"]
+    assert reduced["values"] == {"igea": 1500.0} and reduced["met"] is False
+
+
 def test_interactive_shape_rows_compare_a_drag_with_the_converged_solve(run):
     from bench import convergence, interactive_shape
 
