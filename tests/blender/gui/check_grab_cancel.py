@@ -13,9 +13,13 @@ interactive shapes the drag showed, whether the mesh is back at its exact rest s
 panel's refinement label and status after the handles settled, and whether a traceback
 was printed (any fails the check). Blender 4.3.2, 2026-12-24: 5 shapes during the grab, then
 the exact rest shape, nothing printed; before that day's fix the cancel raised
-"nothing to refine" from the drag's timer.
+"nothing to refine" from the drag's timer. ``-- auto`` or ``-- subspace`` after the script
+(``run_check.sh check_grab_cancel "cancelled" auto``) sets the ARAP panel's Drag (default
+Full): with Auto the tube, above 15,000 free vertices, drags with the reduced model; the
+line names the model the drag ran.
 """
 
+import importlib
 import pathlib
 import subprocess
 import sys
@@ -24,8 +28,10 @@ import bpy
 import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
-from timer_steps import bound_tube, positions, step  # this folder, on the path above
+from timer_steps import MODULE, bound_tube, positions, step  # this folder, on the path above
 
+ARGUMENTS = sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else []
+DRAG_MODEL = ARGUMENTS[0] if ARGUMENTS else "iterations"
 # A point inside the 3D Viewport of the default layout in a 1600 × 1000 window.
 VIEWPORT = (600, 400)
 MOUSE_STEPS = 10
@@ -52,7 +58,7 @@ def xdotool(*arguments):
 
 class Check:
     def __init__(self):
-        self.obj, self.empty, self.refinement = bound_tube()
+        self.obj, self.empty, self.refinement = bound_tube(DRAG_MODEL)
         self.rest = positions(self.obj)
         self.bind_pose = np.array(self.empty.matrix_world)
         self.obj.select_set(False)
@@ -97,7 +103,8 @@ class Check:
         print(
             f"LAPLACE-CHECK {'cancelled' if good else 'failed'}: {moved_away} interactive "
             f"shapes during the grab; Empty back at its bind pose {back}; mesh at its exact "
-            f"rest shape {rest}; label {label!r}; status {status!r}; traceback printed {raised}",
+            f"rest shape {rest}; label {label!r}; status {status!r}; traceback printed {raised}; "
+            f"drag model {DRAG_MODEL} ({drag_model_run(self.obj)})",
             flush=True,
         )
         for window in bpy.context.window_manager.windows:
@@ -105,6 +112,12 @@ class Check:
                 area.tag_redraw()
         bpy.app.timers.register(step(screenshot), first_interval=0.5)
         return None
+
+
+def drag_model_run(obj):
+    """What the binding's drags run ("auto" resolved), as the ARAP panel says."""
+    session = importlib.import_module(MODULE + ".laplace_addon.blender.session")
+    return session.lookup_any(obj).deformer.stats.drag_model
 
 
 def screenshot():
