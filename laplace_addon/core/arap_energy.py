@@ -269,7 +269,13 @@ class ArapTerms:
         Σ_i tr(R_iᵀ A_i(V')) = Σ_x v'_x · q_x for every V', and q = 2b at the unknowns.
         """
         # Column a is Q r_a, r_a = rows 3a…3a+2 flattened: one pass over Q for all three.
-        columns = np.ascontiguousarray(rotations.reshape(3, -1).T)
+        # Written a column at a time: numpy's transposing copy into rows of three is
+        # 4–5 times slower (50k cells: 1.84 against 0.39 ms), and every ARAP
+        # iteration and Hessian product takes loads.
+        flat = rotations.reshape(3, -1)
+        columns = np.empty((flat.shape[1], 3))
+        for axis in range(3):
+            columns[:, axis] = flat[axis]
         return self._load_operator @ columns
 
     def right_hand_side(self, loads):
