@@ -15,10 +15,13 @@ unknowns two ways:
   to 1e-5 on the tubes and the armadillo), where a step rule on local/global
   iterations would stop far from it (they crawl along the slow modes: a step
   of 1e-5 there leaves errors of 1e-2);
-- interactive (``interactive=True``): INTERACTIVE_ITERATIONS local/global
+- interactive (``interactive=True``), as ``drag_model`` says ("auto": the
+  second from SUBSPACE_FROM unknowns): INTERACTIVE_ITERATIONS local/global
   iterations accelerated by L-BFGS with the factor as its initial inverse
   Hessian (lbfgs.py: an unaccelerated step is exactly a local/global
-  iteration), with Armijo backtracking.
+  iteration), with Armijo backtracking ("iterations"); or the reduced model's
+  (arap_subspace.py, "subspace"), built by ``prepare_drag`` or the first
+  interactive deform.
 
 ``refinement`` runs the converged solve from the last (interactive) result as
 a generator of pieces, for a caller that has time only in slices (a drag that
