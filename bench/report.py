@@ -556,12 +556,13 @@ def render(result):
     ]
     for case in result["cases"]:
         blender = case["facts"].get("blender", {})
-        outcome = (
-            f"Blender modifier misses its constraints by {_ratio(blender.get('constraint_miss'))}"
-            " × scale"
-            if blender.get("solved")
-            else "Blender modifier FOUND NO SOLUTION (its ratios compare with a no-op)"
-        )
+        if "solved" not in blender:  # a focused run without the modifier's phases
+            outcome = "Blender modifier not measured"
+        elif blender["solved"]:
+            miss = _ratio(blender.get("constraint_miss"))
+            outcome = f"Blender modifier misses its constraints by {miss} × scale"
+        else:
+            outcome = "Blender modifier FOUND NO SOLUTION (its ratios compare with a no-op)"
         lse = case["facts"].get("project", {}).get("bind_lse", {})
         if lse.get("lse_solver"):
             solver = lse["lse_solver"]

@@ -2,6 +2,7 @@
 number (medians, ratios, growth exponents, target values, convergence answers)
 recomputed from the raw numbers it holds. Nothing here asserts a speed."""
 
+import copy
 import json
 import pathlib
 import statistics
@@ -161,6 +162,17 @@ def test_printed_report_names_every_case(run):
     assert "Targets" in printed and "Coalescing" in printed
     for case in result["cases"]:
         assert case["name"] in printed
+
+
+def test_a_case_without_the_modifier_says_it_was_not_measured(run):
+    result, printed, _ = run
+    assert "Blender modifier not measured" not in printed
+    focused = copy.deepcopy(result)
+    del focused["cases"][0]["facts"]["blender"]  # as in a run of the project's phases only
+    lines = report.render(focused).splitlines()
+    name = focused["cases"][0]["name"]
+    (line,) = [line for line in lines if line.startswith(f"{name}: ")]
+    assert "Blender modifier not measured" in line and "NO SOLUTION" not in line
 
 
 def test_the_printed_tables_are_the_json_rendered(run):
