@@ -59,7 +59,8 @@ def bind(obj, progress=None):
     bind_seconds, symmetry (the mirror axis, "" when off), mirror_gap (the
     largest gap of the mirror match, a fraction of the bounding-box diagonal),
     and status: "" or why the Empties' current poses did not solve (bound all
-    the same; the mesh then shows its rest shape).
+    the same; the mesh then shows its rest shape), or that the reduced drag model
+    did not fit in memory (drags then run the full iterations; drag_model says so).
     """
     binding = lifecycle.bind(obj, progress)
     stats = binding.deformer.stats

@@ -239,12 +239,17 @@ def bind(obj, progress=None):
             mirror,
             symmetry_of(settings),
         )
-        # Bind builds what a drag needs, so that the first drag's frame does not wait;
-        # a rebind from the file (loading, undo, a changed setting) leaves it to
-        # the first drag, which may never come.
-        binding.deformer.prepare_drag()
     except ValueError as error:
         raise DeformError(f"cannot bind '{obj.name}': {error}") from error
+    # Bind builds what a drag needs, so that the first drag's frame does not wait; a
+    # rebind from the file (loading, undo, a changed setting) leaves it to the first
+    # drag, which may never come. Without the memory for it the binding stands and
+    # drags run the full iterations (the engine falls back to them).
+    drag_note = ""
+    try:
+        binding.deformer.prepare_drag()
+    except MemoryError:
+        drag_note = "Out of memory for the reduced drag model: drags run the full iterations"
     report(0.9)
 
     with handlers_paused():
@@ -278,6 +283,8 @@ def bind(obj, progress=None):
             set_status(obj, str(error))
         except MemoryError as error:
             set_status(obj, str(unexpected(obj, error)))
+    if drag_note and not settings.status:  # a failed solve's status says more
+        set_status(obj, drag_note, note=True)
     report(1.0)
     return binding
 

@@ -155,7 +155,9 @@ class LAPLACE_OT_bind(_ObjectOperator, bpy.types.Operator):
             if info["symmetry"]
             else ""
         )
-        if info["status"]:  # bound, but the Empties' current poses did not solve
+        # Bound, but the Empties' current poses did not solve, or a drag will run the
+        # full iterations for want of memory for the reduced model.
+        if info["status"]:
             self.report({"WARNING"}, info["status"])
         return (
             f"Bound '{obj.name}': {info['unknowns']} unknowns, {info['handles']} handle(s) "

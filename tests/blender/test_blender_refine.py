@@ -356,3 +356,26 @@ def test_a_rebind_from_the_file_builds_the_reduced_model_at_the_first_drag(
     assert stats(obj).drag_model == "subspace" and stats(obj).subspace_controls == 0
     drag(empty, 1.0)
     assert stats(obj).result == "interactive" and stats(obj).subspace_controls > 0
+
+
+def test_bind_without_the_memory_for_the_reduced_model_drags_with_the_iterations(
+    bound_strip, interactive, monkeypatch, capfd
+):
+    obj, empty = bound_strip
+    monkeypatch.setattr(arap, "SUBSPACE_FROM", 1)
+
+    def no_room(*_args, **_kwargs):
+        raise MemoryError
+
+    monkeypatch.setattr(arap, "ArapSubspace", no_room)
+    capfd.readouterr()
+    assert bpy.ops.laplace.bind() == {"FINISHED"}  # the binding stands, and says why
+    assert obj.laplace_deform.is_bound
+    assert (
+        "Warning: Out of memory for the reduced drag model: drags run the full iterations"
+        in capfd.readouterr().out
+    )
+    assert stats(obj).drag_model == "iterations"
+    drag(empty, 1.0)
+    assert stats(obj).result == "interactive"
+    assert stats(obj).iterations == arap.INTERACTIVE_ITERATIONS
