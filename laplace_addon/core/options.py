@@ -79,8 +79,8 @@ class DeformOptions:
     drag_model: str = _option(
         "auto",
         "arap: a drag's interactive shape from full-size L-BFGS iterations, or from a reduced "
-        "model built at bind (subspace: far faster on large meshes, further from converged); "
-        "auto: the reduced model from 15,000 unknown vertices",
+        "model built for the drags (subspace: far faster on large meshes, further from "
+        "converged); auto: the reduced model from 15,000 unknown vertices",
         DRAG_MODELS,
     )
 

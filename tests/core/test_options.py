@@ -22,6 +22,14 @@ def test_defaults_are_the_documented_ones():
         assert options.meaning(field.name)
 
 
+def test_the_drag_models_meaning_names_the_threshold_auto_uses():
+    # The meaning (the CLI's and Blender's help) cannot import the solver it describes.
+    from laplace_addon.core.methods.arap import SUBSPACE_FROM
+
+    assert DeformOptions().drag_model == "auto"
+    assert f"{SUBSPACE_FROM:,} unknown vertices" in options.meaning("drag_model")
+
+
 @pytest.mark.parametrize(
     "bad",
     [

@@ -198,7 +198,7 @@ class ArapSolver:
     def deform(self, targets, warm_start=True, interactive=False):
         """The converged displacement, or with `interactive` INTERACTIVE_ITERATIONS'."""
         stats = self.stats
-        if interactive and self.stats.drag_model == "subspace":
+        if interactive and stats.drag_model == "subspace":
             self.prepare_drag()
             return self._subspace_deform(targets, warm_start)
         state = self._start(targets, warm_start)
