@@ -63,6 +63,9 @@ _SUPPORT = 2.5
 _CANDIDATES = 8_000
 # Kernels below this share of a vertex's largest are dropped (a sparser Ũ).
 _NEGLIGIBLE = 1e-3
+# The blend runs in single precision while its expected rounding is below this
+# share of the rest shape's diagonal.
+_SINGLE_ROUNDING = 1e-5
 # Eigenvalues of the Gram matrix below this share of its largest are its null space.
 _NULL = 1e-12
 # A handle motion farther than this from its groups' affine maps (in the solvers'
@@ -213,13 +216,35 @@ class ArapSubspace:
         self.control_count = len(control_vertices)
         spacing = max(float(spacings[-1]), 1e-12)
         weights = kernel_weights(graph, control_vertices, _SUPPORT * spacing, unknown)
-        # Ũ is kept on the mesh's rows (for the products with the mesh's operators);
-        # the blend Ũ q uses W instead, with a quarter of Ũ's entries (``_blend``).
-        full_basis = self._skinning_basis(weights, control_vertices, spacing)
-        self.weights = weights
         self._unknown_rest = rest[unknown]
         self._blend_points = np.hstack([self._unknown_rest / spacing, np.ones((len(unknown), 1))])
         self._control_points = rest[control_vertices] / spacing
+        # The blend in single precision where its rounding allows (``_blend``): it
+        # reads half the memory, which is what bounds it. The two share W's indices.
+        self._blend_weights = weights
+        self._blend_weights_single = sp.csr_matrix(
+            (weights.data.astype(np.float32), weights.indices, weights.indptr), shape=weights.shape
+        )
+        self._blend_points_single = self._blend_points.astype(np.float32)
+        # The single blend's expected rounding (``_blend``): √(terms a row sums) ε₃₂
+        # over the rest shape's diagonal, and the largest ‖p/ρ‖₁ a linear part meets.
+        terms_per_row = 4 * max(int(np.diff(weights.indptr).max(initial=1)), 1)
+        self._single_rounding = (
+            np.sqrt(terms_per_row)
+            * np.finfo(np.float32).eps
+            / max(float(np.linalg.norm(np.ptp(rest, axis=0))), 1e-300)
+        )
+        self._point_extent = float(np.abs(self._blend_points[:, :3]).sum(axis=1).max(initial=0.0))
+        # Ũ itself is never formed (``_times_basis``, ``_basis_transpose_times``):
+        # W on the mesh's rows, and every vertex's (p/ρ, 1) to scale it by.
+        row_counts = np.zeros(vertex_count, dtype=np.int64)
+        row_counts[unknown] = np.diff(weights.indptr)
+        weights = sp.csr_matrix(
+            (weights.data, weights.indices, np.concatenate([[0], np.cumsum(row_counts)])),
+            shape=(vertex_count, self.control_count),
+        )
+        self._weights_t = weights.T.tocsr()
+        self._points = np.hstack([rest / spacing, np.ones((vertex_count, 1))])
 
         active = terms.active
         seeds = _sample(active, rng)
@@ -238,7 +263,7 @@ class ArapSubspace:
         # K: a cluster's covariance depends on the few controls reaching its cells,
         # so K is sparse (8.5% filled at 100k with the defaults): products with it
         # read an eighth of what a dense K's do, which is what bounds an iteration.
-        self.covariance_basis = (self.covariance_operator @ full_basis).tocsr()
+        self.covariance_basis = sp.csr_matrix(self._times_basis(self.covariance_operator, weights))
 
         # The handles' affine motions and their harmonic responses on the unknowns.
         handle_rest = rest[handles]
@@ -248,14 +273,13 @@ class ArapSubspace:
         motion_full = np.zeros((vertex_count, 4 * group_count))
         motion_full[unknown] = self.responses
         motion_full[handles] = self.motion_basis.toarray()
-        motion_full = sp.csr_matrix(motion_full)
-        self.covariance_motion = (self.covariance_operator @ motion_full).toarray()
+        self.covariance_motion = self.covariance_operator @ motion_full
         lengths = terms.deformed_lengths
-        lengths_basis = lengths @ full_basis
-        self.gram = (full_basis.T @ lengths_basis).toarray()
-        self.gram_motion = (full_basis.T @ (lengths @ motion_full)).toarray()  # (4m, 4g)
-        self.motion_gram = (motion_full.T @ (lengths @ motion_full)).toarray()  # (4g, 4g)
-        self._full_basis, self._motion_full, self._lengths = full_basis, motion_full, lengths
+        lengths_motion = lengths @ motion_full
+        self.gram = self._gram(lengths, weights)
+        self.gram_motion = self._basis_transpose_times(lengths_motion)  # (4m, 4g)
+        self.motion_gram = motion_full.T @ lengths_motion  # (4g, 4g)
+        self._motion_full, self._lengths = motion_full, lengths
         # Γ⁺ by eigenvalues: a control over a flat or straight region has affine
         # columns that move nothing (Ũv = 0), along which every right-hand side vanishes.
         eigenvalues, eigenvectors = np.linalg.eigh(self.gram)
@@ -280,25 +304,62 @@ class ArapSubspace:
         )
         self.state = None
 
-    def _skinning_basis(self, weights, control_vertices, spacing):
-        """Ũ (n, 4m) CSR, zero outside the unknowns' rows: w_c(i) x̂_ci,k at column 4c + k.
+    # Products with Ũ, from W --------------------------------------------------
+    #
+    # Column 4c + k of Ũ is W_c (p_k − p_c,k)/ρ for k < 3 and W_c for k = 3, so
+    # Ũ = [D_0 W, D_1 W, D_2 W, W] C with D_k the diagonal of the vertices' k-th
+    # coordinate of x̃ = (p/ρ, 1) and C subtracting p_c,k/ρ times the fourth block:
+    # four products with W, a quarter of Ũ's entries each, and no Ũ in memory.
 
-        Built in CSR order, with no sort of its entries: the unknowns ascend (as
-        the problem lists them) and each of W's entries spreads over its
-        control's four columns.
-        """
-        weight_rows = np.repeat(np.arange(weights.shape[0]), np.diff(weights.indptr))
-        local = (
-            self.rest[self.unknown[weight_rows]] - self.rest[control_vertices[weights.indices]]
-        ) / spacing
-        values = np.hstack([local, np.ones((len(local), 1))]) * weights.data[:, None]
-        columns = (4 * weights.indices[:, None] + np.arange(4)).ravel()
-        row_counts = np.zeros(len(self.rest), dtype=np.int64)
-        row_counts[self.unknown] = 4 * np.diff(weights.indptr)
-        indptr = np.concatenate([[0], np.cumsum(row_counts)])
-        return sp.csr_matrix(
-            (values.ravel(), columns, indptr), shape=(len(self.rest), 4 * len(control_vertices))
+    def _times_basis(self, operator, weights):
+        """A Ũ, (r, 4m) dense, for a sparse A (r, n): W (n, m) times A D_0, …, A D_3 stacked."""
+        operator = sp.csr_matrix(operator)
+        rows, entries = operator.shape[0], operator.nnz
+        scaled = sp.csr_matrix(
+            (
+                (operator.data[:, None] * self._points[operator.indices]).T.ravel(),
+                np.tile(operator.indices, 4),
+                np.concatenate(
+                    [operator.indptr[:-1] + k * entries for k in range(4)] + [[4 * entries]]
+                ),
+            ),
+            shape=(4 * rows, operator.shape[1]),
         )
+        blocks = (scaled @ weights).toarray().reshape(4, rows, self.control_count)
+        blocks[:3] -= blocks[3] * self._control_points.T[:, None, :]
+        return blocks.transpose(1, 2, 0).reshape(rows, 4 * self.control_count)
+
+    def _basis_transpose_times(self, fields):
+        """Ũᵀ y, (4m, a), for y (n, a) dense on the mesh's rows."""
+        fields = np.asarray(fields)
+        stacked = (self._points[:, :, None] * fields[:, None, :]).reshape(len(fields), -1)
+        sums = (self._weights_t @ stacked).reshape(self.control_count, 4, -1)
+        sums[:, :3] -= self._control_points[:, :, None] * sums[:, 3:]
+        return sums.reshape(4 * self.control_count, -1)
+
+    def _gram(self, lengths, weights):
+        """Γ = Ũᵀ L₂ Ũ, (4m, 4m): the ten distinct blocks (D_k W)ᵀ L₂ (D_l W), then C."""
+        points, count = self._points, self.control_count
+        weight_rows = np.repeat(np.arange(weights.shape[0]), np.diff(weights.indptr))
+        blocks = np.empty((4, 4, count, count))
+        for right in range(4):
+            scaled = sp.csr_matrix(
+                (weights.data * points[weight_rows, right], weights.indices, weights.indptr),
+                shape=weights.shape,
+            )
+            product = (lengths @ scaled).tocsr()
+            product_rows = np.repeat(np.arange(product.shape[0]), np.diff(product.indptr))
+            for left in range(right + 1):
+                rows_scaled = sp.csr_matrix(
+                    (product.data * points[product_rows, left], product.indices, product.indptr),
+                    shape=product.shape,
+                )
+                blocks[left, right] = (self._weights_t @ rows_scaled).toarray()
+                blocks[right, left] = blocks[left, right].T
+        control_points = self._control_points.T  # (3, m): p_c,k / ρ
+        blocks[:, :3] -= blocks[:, 3:] * control_points[None, :, None, :]
+        blocks[:3] -= blocks[3:] * control_points[:, None, :, None]
+        return blocks.transpose(2, 0, 3, 1).reshape(4 * count, 4 * count)
 
     # A drag ----------------------------------------------------------------
 
@@ -313,10 +374,10 @@ class ArapSubspace:
             rotations = np.repeat(np.eye(3).reshape(9, 1), len(terms.active), axis=1)
         state = _Drag()
         state.targets = targets.copy()
-        state.base = positions[self.unknown].copy()
+        state.offset = positions[self.unknown] - self._unknown_rest  # the base's displacement
         lengths_base = self._lengths @ positions
         state.covariances = self.covariance_operator @ positions
-        state.linear = self._full_basis.T @ lengths_base
+        state.linear = self._basis_transpose_times(lengths_base)
         state.motion_linear = self._motion_full.T @ lengths_base
         state.quadratic = float(np.einsum("na,na->", positions, lengths_base))
         cluster_rotations = closest_rotation_components(_components(state.covariances))
@@ -324,7 +385,7 @@ class ArapSubspace:
         loads[terms.load_rows] = terms.loads(rotations)
         # τ = ∇_q E_c(0) − Ũᵀ∇E(b); the 2 L₂ b terms of both gradients cancel.
         state.correction = 2.0 * (
-            self._full_basis.T @ loads - self._covariance_basis_t @ _rows(cluster_rotations)
+            self._basis_transpose_times(loads) - self._covariance_basis_t @ _rows(cluster_rotations)
         )
         state.coefficients = np.zeros((4 * self.control_count, 3))
         state.gram_coefficients = np.zeros_like(state.coefficients)  # Γ q
@@ -373,23 +434,37 @@ class ArapSubspace:
         state.coefficients, state.rotations, state.history = coefficients, rotations, history
         # Γ q for the next frame: the right-hand side q solved, which lies in Γ's range.
         state.gram_coefficients = gram_coefficients
-        displacement = self._blend(coefficients)
-        displacement += state.base
-        displacement -= self._unknown_rest
-        return displacement, rotations
+        return self._blend(coefficients) + state.offset, rotations
 
     def _blend(self, coefficients):
-        """Ũ q, (u, 3), as the unknowns' (p/ρ, 1) times W [A_c; t_c − A_cᵀ p_c/ρ].
+        """Ũ q, (u, 3) float32 or float64 (below): (p/ρ, 1) times W [A_c; t_c − A_cᵀ p_c/ρ].
 
         Column 4c + k of Ũ is w_c x̂_c,k with x̂_c = ((p − p_c)/ρ, 1), so with A_c the
         first three rows of the control's 4 × 3 map q_c and t_c its last,
         Ũ q = Σ_c w_c ((p/ρ)ᵀ A_c + t_c − (p_c/ρ)ᵀ A_c): one product with W, which
-        has a quarter of Ũ's entries.
+        has a quarter of Ũ's entries. Each map is laid out transposed (3 × 4), so
+        that the contraction with (p/ρ, 1) runs along contiguous rows of four.
+
+        In single precision, that of Blender's own coordinates, while its expected
+        rounding stays below ``_SINGLE_ROUNDING`` of the diagonal: √(terms) ε₃₂
+        times the largest term (p/ρ)ᵀ A_c + t_c − (p_c/ρ)ᵀ A_c can reach, which
+        on the tubes' drags estimates 1.4e-6 and measures 1.4e-7. In double when
+        the maps are large and cancel, as in a basis with more controls than the
+        unknowns can tell apart.
         """
         maps = coefficients.reshape(-1, 4, 3).copy()
         maps[:, 3] -= np.einsum("ck,cka->ca", self._control_points, maps[:, :3])
-        blended = (self.weights @ maps.reshape(-1, 12)).reshape(-1, 4, 3)
-        return np.einsum("uk,uka->ua", self._blend_points, blended)
+        largest_term = self._point_extent * np.abs(maps[:, :3]).max(initial=0.0) + np.abs(
+            maps[:, 3]
+        ).max(initial=0.0)
+        transposed = maps.transpose(0, 2, 1).reshape(-1, 12)
+        if self._single_rounding * largest_term <= _SINGLE_ROUNDING:
+            weights, points = self._blend_weights_single, self._blend_points_single
+            transposed = transposed.astype(np.float32)
+        else:
+            weights, points = self._blend_weights, self._blend_points
+        blended = (weights @ transposed).reshape(-1, 3, 4)
+        return np.einsum("uk,uak->ua", points, blended)
 
     def cell_rotations(self, cluster_rotations):
         """The active cells' (9, cells) rotations: each its cluster's of (9, clusters)."""
@@ -404,7 +479,7 @@ class ArapSubspace:
         fitted = self._fit @ moved
         residual = moved - self.motion_basis @ fitted
         if np.abs(residual).max() <= _AFFINE_RESIDUAL * max(np.abs(moved).max(), 1.0):
-            state.base += self.responses @ fitted
+            state.offset += self.responses @ fitted
             state.covariances += self.covariance_motion @ fitted
             state.linear += self.gram_motion @ fitted
             state.quadratic += 2.0 * np.einsum("ka,ka->", fitted, state.motion_linear) + np.einsum(
@@ -420,16 +495,16 @@ class ArapSubspace:
             state.quadratic += 2.0 * np.einsum("na,na->", base, lengths_field) + np.einsum(
                 "na,na->", field, lengths_field
             )
-            state.base += field[self.unknown]
+            state.offset += field[self.unknown]
             state.covariances += self.covariance_operator @ field
-            state.linear += self._full_basis.T @ lengths_field
+            state.linear += self._basis_transpose_times(lengths_field)
             state.motion_linear += self._motion_full.T @ lengths_field
         state.targets = targets.copy()
 
     def _positions(self, state):
         positions = self.rest.copy()
         positions[self.handles] = state.targets
-        positions[self.unknown] = state.base
+        positions[self.unknown] = self._unknown_rest + state.offset
         return positions
 
 

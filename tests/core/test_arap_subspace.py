@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from laplace_addon.core import LaplacianDeformer
 from laplace_addon.core.arap_subspace import ArapSubspace
@@ -39,6 +40,54 @@ def full_model(deformer):
         controls=len(problem.unknown),
         clusters=len(solver.terms.active),
     )
+
+
+def formed_basis(model):
+    """Ũ (n, 4m) entry by entry from its definition, which the model never forms."""
+    weights = model._blend_weights.tocoo()  # (u, m), double
+    local = model._blend_points[weights.row, :3] - model._control_points[weights.col]
+    values = np.hstack([local, np.ones((weights.nnz, 1))]) * weights.data[:, None]
+    return sp.csr_matrix(
+        (
+            values.ravel(),
+            (
+                np.repeat(model.unknown[weights.row], 4),
+                (4 * weights.col[:, None] + np.arange(4)).ravel(),
+            ),
+        ),
+        shape=(len(model.rest), 4 * model.control_count),
+    )
+
+
+def test_products_with_the_basis_are_those_of_the_basis_formed():
+    vertices, faces, index = tube(rings=40, segments=24, height=5.0)
+    deformer = LaplacianDeformer(
+        vertices, faces, index[0], index[-1], method="arap", drag_model="subspace"
+    )
+    for targets in drag_poses(vertices, index[-1]):
+        deformer.deform(targets, interactive=True)
+    model = deformer._solver.subspace
+    assert model.control_count == 128
+    basis = formed_basis(model)
+
+    def assert_close(computed, expected, share=1e-12):
+        assert np.abs(computed - expected).max() <= share * np.abs(expected).max()
+
+    assert_close(model.gram, (basis.T @ model.terms.deformed_lengths @ basis).toarray())
+    assert_close(model.covariance_basis.toarray(), (model.covariance_operator @ basis).toarray())
+    fields = np.random.default_rng(0).standard_normal((len(model.rest), 3))
+    assert_close(model._basis_transpose_times(fields), basis.T @ fields)
+    # A drag's maps blend in single precision, within 1e-6 of the diagonal; maps
+    # large enough to lose that blend in double.
+    coefficients = model.state.coefficients
+    blended = model._blend(coefficients)
+    assert blended.dtype == np.float32
+    extent = np.linalg.norm(np.ptp(model.rest, axis=0))
+    assert np.abs(blended - (basis @ coefficients)[model.unknown]).max() <= 1e-6 * extent
+    large = 1e6 * coefficients
+    blended = model._blend(large)
+    assert blended.dtype == np.float64
+    assert_close(blended, (basis @ large)[model.unknown])
 
 
 def test_every_vertex_a_control_is_full_arap(small_tube):
