@@ -114,28 +114,32 @@ def kernel_weights(graph, controls, radius, rows, chunk=16):
 
     A row no kernel reaches takes its nearest control's (graph distance) whole.
     """
-    row_of = np.full(graph.shape[0], -1, dtype=np.int64)
+    vertex_count = graph.shape[0]
+    row_of = np.full(vertex_count, -1, dtype=np.int64)
     row_of[rows] = np.arange(len(rows))
-    entries_rows, entries_columns, entries_values = [], [], []
+    outside = np.setdiff1d(np.arange(vertex_count), rows)
+    entries_rows, entries_values, column_counts = [], [], []
     for first in range(0, len(controls), chunk):
         block = controls[first : first + chunk]
         distances = dijkstra(graph, indices=block, limit=radius)
-        local, vertex = np.nonzero(np.isfinite(distances))
-        keep = row_of[vertex] >= 0
-        local, vertex = local[keep], vertex[keep]
-        t = distances[local, vertex] / radius
+        distances[:, outside] = np.inf
+        # Flat indices ascend by control, then by vertex: the entries come out in
+        # CSC order, with no sort.
+        flat = np.flatnonzero(np.isfinite(distances))
+        local, vertex = np.divmod(flat, vertex_count)
+        t = distances.ravel()[flat] / radius
         entries_rows.append(row_of[vertex])
-        entries_columns.append(first + local)
         entries_values.append((1.0 - t) ** 4 * (4.0 * t + 1.0))
+        column_counts.append(np.bincount(local, minlength=len(block)))
     shape = (len(rows), len(controls))
-    kernels = sp.csr_matrix(
+    kernels = sp.csc_matrix(
         (
             np.concatenate(entries_values),
-            (np.concatenate(entries_rows), np.concatenate(entries_columns)),
+            np.concatenate(entries_rows),
+            np.concatenate([[0], np.cumsum(np.concatenate(column_counts))]),
         ),
         shape=shape,
-    )
-    kernels.sort_indices()
+    ).tocsr()
     largest = _row_maxima(kernels)
     uncovered = np.flatnonzero(largest == 0)
     if len(uncovered):
