@@ -102,10 +102,12 @@ def test_every_vertex_a_control_is_full_arap(small_tube):
     model.start(problem.rest[problem.handles], problem.rest.copy())
     displacement, cluster_rotations = model.solve(local, 3)
     rotations = model.cell_rotations(cluster_rotations)
-    # From rest τ = 0 and each cell its own cluster: the reduced energy is E itself.
+    # From rest τ = 0 and each cell its own cluster: the reduced energy is E itself,
+    # to the rounding of a Gram matrix with a null space (four columns a vertex)
+    # whose blocks cancel by (extent / edge length)² (``ArapSubspace._gram``).
     positions = solver._positions(local, displacement)
     energy = solver.terms.energy(positions, solver.terms.loads(rotations))
-    assert model.state.history[-1] == pytest.approx(energy, rel=1e-9)
+    assert model.state.history[-1] == pytest.approx(energy, rel=1e-8)
     # Its local/global iterations are ARAP's: they reach the full minimum.
     for _ in range(40):
         displacement, _ = model.solve(local, 50)
