@@ -44,6 +44,9 @@ takes the (h, 3) targets and returns the (u, 3) displacement and the clusters'
 (9, clusters) rotations, which ``cell_rotations`` spreads over the cells.
 """
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
@@ -66,6 +69,8 @@ _NEGLIGIBLE = 1e-3
 # The blend runs in single precision while its expected rounding is below this
 # share of the rest shape's diagonal.
 _SINGLE_ROUNDING = 1e-5
+# The bind's independent sparse products run on at most this many threads.
+_THREADS = 2
 # Eigenvalues of the Gram matrix below this share of its largest are its null space.
 _NULL = 1e-12
 # A handle motion farther than this from its groups' affine maps (in the solvers'
@@ -267,7 +272,7 @@ class ArapSubspace:
         # K: a cluster's covariance depends on the few controls reaching its cells,
         # so K is sparse (8.5% filled at 100k with the defaults): products with it
         # read an eighth of what a dense K's do, which is what bounds an iteration.
-        self.covariance_basis = sp.csr_matrix(self._times_basis(self.covariance_operator, weights))
+        self.covariance_basis = sp.csr_matrix(self._times_basis(self.covariance_operator))
 
         # The handles' affine motions and their harmonic responses on the unknowns.
         handle_rest = rest[handles]
@@ -315,23 +320,26 @@ class ArapSubspace:
     # coordinate of x̃ = (p/ρ, 1) and C subtracting p_c,k/ρ times the fourth block:
     # four products with W, a quarter of Ũ's entries each, and no Ũ in memory.
 
-    def _times_basis(self, operator, weights):
-        """A Ũ, (r, 4m) dense, for a sparse A (r, n): W (n, m) times A D_0, …, A D_3 stacked."""
-        operator = sp.csr_matrix(operator)
-        rows, entries = operator.shape[0], operator.nnz
-        scaled = sp.csr_matrix(
-            (
-                (operator.data[:, None] * self._points[operator.indices]).T.ravel(),
-                np.tile(operator.indices, 4),
-                np.concatenate(
-                    [operator.indptr[:-1] + k * entries for k in range(4)] + [[4 * entries]]
-                ),
-            ),
-            shape=(4 * rows, operator.shape[1]),
-        )
-        blocks = (scaled @ weights).toarray().reshape(4, rows, self.control_count)
-        blocks[:3] -= blocks[3] * self._control_points.T[:, None, :]
-        return blocks.transpose(1, 2, 0).reshape(rows, 4 * self.control_count)
+    def _times_basis(self, operator):
+        """A Ũ, (r, 4m) dense, for a sparse A (r, n): the blocks Wᵀ D_k Aᵀ, k = 0…3.
+
+        With Wᵀ on the left the product walks the rows of D_k Aᵀ in order (W's
+        rows ascend), from cache, where A D_k W reads W's rows at random: 1.5×
+        faster on igea.
+        """
+        transposed = sp.csr_matrix(operator).T.tocsr()  # (n, r)
+        rows = np.repeat(np.arange(transposed.shape[0], dtype=np.int32), np.diff(transposed.indptr))
+
+        def block(k):
+            scaled = sp.csr_matrix(
+                (transposed.data * self._points[rows, k], transposed.indices, transposed.indptr),
+                shape=transposed.shape,
+            )
+            return (self._weights_t @ scaled).toarray()  # (m, r)
+
+        blocks = np.stack(_in_parallel(block, range(4)))
+        blocks[:3] -= blocks[3] * self._control_points.T[:, :, None]
+        return blocks.transpose(2, 1, 0).reshape(transposed.shape[1], 4 * self.control_count)
 
     def _basis_transpose_times(self, fields):
         """Ũᵀ y, (4m, a), for y (n, a) dense on the mesh's rows."""
@@ -345,21 +353,32 @@ class ArapSubspace:
         """Γ = Ũᵀ L₂ Ũ, (4m, 4m): the ten distinct blocks (D_k W)ᵀ L₂ (D_l W), then C."""
         points, count = self._points, self.control_count
         weight_rows = np.repeat(np.arange(weights.shape[0]), np.diff(weights.indptr))
-        blocks = np.empty((4, 4, count, count))
-        for right in range(4):
+
+        def blocks_left_of(right):
             scaled = sp.csr_matrix(
                 (weights.data * points[weight_rows, right], weights.indices, weights.indptr),
                 shape=weights.shape,
             )
             product = (lengths @ scaled).tocsr()
-            product_rows = np.repeat(np.arange(product.shape[0]), np.diff(product.indptr))
+            del scaled
+            product_rows = np.repeat(
+                np.arange(product.shape[0], dtype=np.int32), np.diff(product.indptr)
+            )
+            column = []
             for left in range(right + 1):
                 rows_scaled = sp.csr_matrix(
                     (product.data * points[product_rows, left], product.indices, product.indptr),
                     shape=product.shape,
                 )
-                blocks[left, right] = (self._weights_t @ rows_scaled).toarray()
-                blocks[right, left] = blocks[left, right].T
+                column.append((self._weights_t @ rows_scaled).toarray())
+            return column
+
+        blocks = np.empty((4, 4, count, count))
+        # The largest column first, so that two threads share the ten products evenly.
+        order = (3, 2, 1, 0)
+        for right, column in zip(order, _in_parallel(blocks_left_of, order), strict=True):
+            for left, block in enumerate(column):
+                blocks[left, right], blocks[right, left] = block, block.T
         control_points = self._control_points.T  # (3, m): p_c,k / ρ
         blocks[:, :3] -= blocks[:, 3:] * control_points[None, :, None, :]
         blocks[:3] -= blocks[3:] * control_points[:, None, :, None]
@@ -510,6 +529,21 @@ class ArapSubspace:
         positions[self.handles] = state.targets
         positions[self.unknown] = self._unknown_rest + state.offset
         return positions
+
+
+def _in_parallel(function, arguments):
+    """[function(a) for a in arguments], on up to _THREADS threads.
+
+    For the bind's sparse products, which scipy runs without the GIL: two
+    threads take 0.6 of the time of one on igea's Gram products. More would
+    each hold copies of their operands at once.
+    """
+    arguments = list(arguments)
+    threads = min(len(arguments), _THREADS, os.cpu_count() or 1)
+    if threads <= 1:
+        return [function(argument) for argument in arguments]
+    with ThreadPoolExecutor(max_workers=threads) as executor:
+        return list(executor.map(function, arguments))
 
 
 def _sample(vertices, rng):
