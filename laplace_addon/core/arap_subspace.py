@@ -422,7 +422,8 @@ class ArapSubspace:
         Moves the base with the handles (``_follow``), then runs at most
         `iterations` local/global iterations of the reduced energy from the last
         frame's coefficients, stopping once one lowers it by less than `stall` of
-        it. ``state.history`` holds the frame's reduced energies.
+        it. ``state.history`` holds the frame's reduced energies, the last at the
+        returned coefficients and rotations.
         """
         state = self.state
         self._follow(targets)
@@ -454,6 +455,19 @@ class ArapSubspace:
                 self._covariance_basis_t @ _rows(rotations) - state.linear + 0.5 * state.correction
             )
             coefficients = self.gram_inverse @ gram_coefficients
+            if len(history) == iterations:
+                # The last energy at the last rotations, with no local step for it:
+                # ⟨R, K q⟩ = q · Kᵀ R folds into E = E₀ − q · Γq − 2 ⟨R, S₀⟩. The next
+                # frame's local step starts from these rotations.
+                history.append(
+                    float(
+                        state.quadratic
+                        + self.terms.rest_term
+                        - np.einsum("ka,ka->", coefficients, gram_coefficients)
+                        - 2.0 * np.einsum("kn,kn->", rotations, _components(state.covariances))
+                    )
+                )
+                break
         state.coefficients, state.rotations, state.history = coefficients, rotations, history
         # Γ q for the next frame: the right-hand side q solved, which lies in Γ's range.
         state.gram_coefficients = gram_coefficients
