@@ -20,8 +20,9 @@ with L₂ the deformed-length Laplacian (arap_energy.py) and S_k the cluster's
 covariance, linear in q through a sparse (3·clusters, 4m) matrix K formed at
 bind. A local step is one Newton step per cluster toward its closest rotation,
 from the last (rotations.py), a global step a product with the inverse of the
-dense 4m × 4m Gram matrix Ũᵀ L₂ Ũ: an iteration costs two products with K,
-nothing of the mesh's size.
+dense 4m × 4m Gram matrix Ũᵀ L₂ Ũ; a frame accelerates them with L-BFGS, whose
+pairs it keeps over the drag. An iteration costs two products with K, nothing
+of the mesh's size.
 
 Consistency (a full-approximation correction, as in multigrid): the clusters
 make E_c stiffer than the full energy E, so the model alone would pull a
@@ -69,6 +70,11 @@ _NEGLIGIBLE = 1e-3
 # The blend runs in single precision while its expected rounding is below this
 # share of the rest shape's diagonal.
 _SINGLE_ROUNDING = 1e-5
+# A frame's L-BFGS keeps this many pairs, and backtracks to Armijo's decrease
+# down to this step length.
+_MEMORY = 8
+_ARMIJO = 1e-4
+_SHORTEST_STEP = 1.0 / 64
 # The bind's independent sparse products run on at most this many threads.
 _THREADS = 2
 # Eigenvalues of the Gram matrix below this share of its largest are its null space.
@@ -412,6 +418,7 @@ class ArapSubspace:
         )
         state.coefficients = np.zeros((4 * self.control_count, 3))
         state.gram_coefficients = np.zeros_like(state.coefficients)  # Γ q
+        state.pairs = []  # L-BFGS's (s, y, Γs, 1 / sᵀy), kept over the drag's frames
         state.rotations = cluster_rotations
         self.state = state
         return state
@@ -420,58 +427,100 @@ class ArapSubspace:
         """The drag's next frame: (u, 3) displacement and the (9, clusters) rotations.
 
         Moves the base with the handles (``_follow``), then runs at most
-        `iterations` local/global iterations of the reduced energy from the last
-        frame's coefficients, stopping once one lowers it by less than `stall` of
-        it. ``state.history`` holds the frame's reduced energies, the last at the
-        returned coefficients and rotations.
+        `iterations` L-BFGS iterations of the reduced energy from the last frame's
+        coefficients (``_iterate``), stopping once one lowers it by less than
+        `stall` of it. ``state.history`` holds the frame's reduced energies, the
+        last at the returned coefficients and rotations.
         """
         state = self.state
         self._follow(targets)
-        coefficients, rotations = state.coefficients, state.rotations
-        gram_coefficients = state.gram_coefficients
-        history = []
-        while True:
-            covariances = state.covariances + self.covariance_basis @ coefficients
-            components = _components(covariances)
-            # One Newton step from the last rotations, as the full local step takes
-            # (arap_energy.py): it never lowers tr(RᵀS), so the energy still never
-            # increases, and the fixed points are the exact local step's.
-            rotations = closest_rotation_components(components, rotations, step_tolerance=np.inf)
-            energy = (
-                state.quadratic
-                + self.terms.rest_term
-                + np.einsum(
-                    "ka,ka->",
-                    coefficients,
-                    2.0 * state.linear + gram_coefficients - state.correction,
-                )
-                - 2.0 * np.einsum("kn,kn->", rotations, components)
+        coefficients, rotations, history = self._iterate(state, iterations, stall)
+        state.coefficients, state.rotations, state.history = coefficients, rotations, history
+        return self._blend(coefficients) + state.offset, rotations
+
+    def _local_step(self, state, coefficients, gram_coefficients, rotations):
+        """The rotations at `coefficients` q (one Newton step from `rotations`) and E(q, R)."""
+        components = _components(state.covariances + self.covariance_basis @ coefficients)
+        # One Newton step from the last rotations, as the full local step takes
+        # (arap_energy.py): it never lowers tr(RᵀS), so the energy never
+        # increases, and the fixed points are the exact local step's.
+        rotations = closest_rotation_components(components, rotations, step_tolerance=np.inf)
+        energy = (
+            state.quadratic
+            + self.terms.rest_term
+            + np.einsum(
+                "ka,ka->", coefficients, 2.0 * state.linear + gram_coefficients - state.correction
             )
-            stalled = bool(history) and history[-1] - energy < stall * abs(energy)
-            history.append(float(energy))
-            if stalled or len(history) > iterations:
-                break
-            gram_coefficients = (
+            - 2.0 * np.einsum("kn,kn->", rotations, components)
+        )
+        return rotations, float(energy)
+
+    def _iterate(self, state, iterations, stall):
+        """L-BFGS on the reduced energy with Γ as its initial Hessian: (q, R, energies).
+
+        ½∇E(q) = Γq − b(R), b = Kᵀ R − ℓ + τ/2, so the first direction, Γ⁺ b − q,
+        is the local/global step [Liu, Bouaziz and Kavan 2017], and the pairs of
+        steps and gradient changes correct it for how the rotations turn. They
+        are kept over the drag's frames: the handles move the energy's linear
+        terms and covariances, its curvature little. The two loops give
+        d = −(Γ⁺ v + Σ c_i s_i) for the first loop's v, so Γ d = −(v + Σ c_i Γ s_i)
+        needs no product with Γ (every vector here lies in Γ's range), and Γ q,
+        which the energy needs, follows the steps. Backtracking to Armijo's
+        decrease (the local/global step needs none); the energy never increases.
+        """
+        coefficients, gram_coefficients = state.coefficients, state.gram_coefficients
+        rotations, energy = self._local_step(
+            state, coefficients, gram_coefficients, state.rotations
+        )
+        history = [energy]
+        pairs = state.pairs
+        previous = None
+        for _ in range(iterations):
+            gradient = gram_coefficients - (
                 self._covariance_basis_t @ _rows(rotations) - state.linear + 0.5 * state.correction
             )
-            coefficients = self.gram_inverse @ gram_coefficients
-            if len(history) == iterations:
-                # The last energy at the last rotations, with no local step for it:
-                # ⟨R, K q⟩ = q · Kᵀ R folds into E = E₀ − q · Γq − 2 ⟨R, S₀⟩. The next
-                # frame's local step starts from these rotations.
-                history.append(
-                    float(
-                        state.quadratic
-                        + self.terms.rest_term
-                        - np.einsum("ka,ka->", coefficients, gram_coefficients)
-                        - 2.0 * np.einsum("kn,kn->", rotations, _components(state.covariances))
-                    )
+            if previous is not None:
+                step, gram_step, previous_gradient = previous
+                change = gradient - previous_gradient
+                curvature = np.einsum("ka,ka->", step, change)
+                if curvature > 1e-10 * np.linalg.norm(step) * np.linalg.norm(change):
+                    pairs.append((step, change, gram_step, 1.0 / curvature))
+                    del pairs[:-_MEMORY]
+            vector = gradient.copy()
+            alphas = []
+            for step, change, _, rho in reversed(pairs):
+                alphas.append(rho * np.einsum("ka,ka->", step, vector))
+                vector -= alphas[-1] * change
+            direction = self.gram_inverse @ vector
+            gram_direction = vector.copy()
+            for (step, change, gram_step, rho), alpha in zip(pairs, reversed(alphas), strict=True):
+                weight = alpha - rho * np.einsum("ka,ka->", change, direction)
+                direction += weight * step
+                gram_direction += weight * gram_step
+            direction, gram_direction = -direction, -gram_direction
+            slope = 2.0 * np.einsum("ka,ka->", gradient, direction)
+            length = 1.0
+            while True:
+                candidate = coefficients + length * direction
+                gram_candidate = gram_coefficients + length * gram_direction
+                candidate_rotations, candidate_energy = self._local_step(
+                    state, candidate, gram_candidate, rotations
                 )
+                sufficient = candidate_energy <= energy + _ARMIJO * length * slope
+                if sufficient or not pairs or length <= _SHORTEST_STEP:
+                    break
+                length *= 0.5
+            if candidate_energy > energy:
+                break  # no descent left but rounding
+            previous = (candidate - coefficients, gram_candidate - gram_coefficients, gradient)
+            gain = energy - candidate_energy
+            coefficients, gram_coefficients = candidate, gram_candidate
+            rotations, energy = candidate_rotations, candidate_energy
+            history.append(energy)
+            if gain < stall * abs(energy):
                 break
-        state.coefficients, state.rotations, state.history = coefficients, rotations, history
-        # Γ q for the next frame: the right-hand side q solved, which lies in Γ's range.
         state.gram_coefficients = gram_coefficients
-        return self._blend(coefficients) + state.offset, rotations
+        return coefficients, rotations, history
 
     def _blend(self, coefficients):
         """Ũ q, (u, 3) float32 or float64 (below): (p/ρ, 1) times W [A_c; t_c − A_cᵀ p_c/ρ].

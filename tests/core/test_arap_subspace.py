@@ -90,6 +90,20 @@ def test_products_with_the_basis_are_those_of_the_basis_formed():
     assert_close(blended, (basis @ large)[model.unknown])
 
 
+def test_lbfgs_follows_the_gram_product_through_its_steps():
+    # Γq is carried through the steps, Γd from the pairs' Γs, with no product with Γ.
+    vertices, faces, index = tube(rings=40, segments=24, height=5.0)
+    deformer = LaplacianDeformer(
+        vertices, faces, index[0], index[-1], method="arap", drag_model="subspace"
+    )
+    for targets in drag_poses(vertices, index[-1], steps=12):
+        deformer.deform(targets, interactive=True)
+    model = deformer._solver.subspace
+    assert len(model.state.pairs) >= 2
+    product = model.gram @ model.state.coefficients
+    assert np.abs(model.state.gram_coefficients - product).max() <= 1e-9 * np.abs(product).max()
+
+
 def test_every_vertex_a_control_is_full_arap(small_tube):
     vertices, _, _, handles = small_tube
     deformer = subspace_deformer(small_tube, tolerance=1e-9, max_iterations=500)

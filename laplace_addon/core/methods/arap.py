@@ -65,9 +65,13 @@ _SHORTEST_STEP = 1.0 / 64
 # What an interactive deform runs: L-BFGS iterations from the warm start, the
 # cost of the solve a drag had before the converged solve existed.
 INTERACTIVE_ITERATIONS = 10
-# ``drag_model="subspace"``: the reduced model's local/global iterations per deform
-# at most (each costs two products with its (3·clusters, 4·controls) matrix).
-SUBSPACE_ITERATIONS = 4
+# ``drag_model="subspace"``: the reduced model's L-BFGS iterations per deform at
+# most (each costs two products with its (3·clusters, 4·controls) matrix). Two
+# leave the 24-step drags nearer the converged shape than four local/global
+# iterations did (tube-50k 19.3% of the diagonal and 4.27× its energy against
+# 20.2% and 5.02×, the cactus 19.5% and 1.79× against 29% and 2.18×), in 0.9 of
+# the time.
+SUBSPACE_ITERATIONS = 2
 # ``drag_model="auto"`` builds the reduced model from this many unknowns: there
 # the interactive iterations take ~0.1 s a frame (tubes, engine alone, 2 shared
 # cores: 57 ms at 5k vertices, 96 ms at 10k, 115 ms at 15k, 131 ms at 20k and
