@@ -66,12 +66,14 @@ _SHORTEST_STEP = 1.0 / 64
 # cost of the solve a drag had before the converged solve existed.
 INTERACTIVE_ITERATIONS = 10
 # ``drag_model="subspace"``: the reduced model's L-BFGS iterations per deform at
-# most (each costs two products with its (3·clusters, 4·controls) matrix). Two
-# leave the 24-step drags nearer the converged shape than four local/global
-# iterations did (tube-50k 19.3% of the diagonal and 4.27× its energy against
-# 20.2% and 5.02×, the cactus 19.5% and 1.79× against 29% and 2.18×), in 0.9 of
-# the time.
-SUBSPACE_ITERATIONS = 2
+# most (each costs two products with its (3·clusters, 4·controls) matrix). Three
+# cost what four local/global iterations did and leave a drag nearer the
+# converged shape (the 24-step drags: tube-50k 19.6% of the diagonal and 4.69×
+# its energy against 20.2% and 5.02×, the cactus 5.2% and 1.71× against 29% and
+# 2.18×); two save a tenth of a frame but fall behind on coarse drags (twelve
+# steps of 7.5°: 20% of the diagonal from the converged bend of a 20k tube in
+# Blender, against 15% for the four and 12% for the three).
+SUBSPACE_ITERATIONS = 3
 # ``drag_model="auto"`` builds the reduced model from this many unknowns: there
 # the interactive iterations take ~0.1 s a frame (tubes, engine alone, 2 shared
 # cores: 57 ms at 5k vertices, 96 ms at 10k, 115 ms at 15k, 131 ms at 20k and
