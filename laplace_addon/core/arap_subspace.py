@@ -53,6 +53,8 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 
 from .affine import motion_basis
+from .inner import inner
+from .lbfgs import ARMIJO, SHORTEST_STEP, Lbfgs
 from .rotations import closest_rotation_components
 from .scatter import scatter_sum
 
@@ -70,11 +72,8 @@ _NEGLIGIBLE = 1e-3
 # The blend runs in single precision while its expected rounding is below this
 # share of the rest shape's diagonal.
 _SINGLE_ROUNDING = 1e-5
-# A frame's L-BFGS keeps this many pairs, and backtracks to Armijo's decrease
-# down to this step length.
+# A drag's L-BFGS keeps this many pairs.
 _MEMORY = 8
-_ARMIJO = 1e-4
-_SHORTEST_STEP = 1.0 / 64
 # The bind's independent sparse products run on at most this many threads.
 _THREADS = 2
 # Eigenvalues of the Gram matrix below this share of its largest are its null space.
@@ -418,7 +417,10 @@ class ArapSubspace:
         )
         state.coefficients = np.zeros((4 * self.control_count, 3))
         state.gram_coefficients = np.zeros_like(state.coefficients)  # Γ q
-        state.pairs = []  # L-BFGS's (s, y, Γs, 1 / sᵀy), kept over the drag's frames
+        # Kept over the drag's frames; Γ Γ⁺ v = v for the v in Γ's range it meets.
+        # The array's own product, not a closure over self: no reference cycle
+        # through the state would keep a dropped binding's model alive.
+        state.lbfgs = Lbfgs(_MEMORY, self.gram_inverse.__matmul__, np.copy)
         state.rotations = cluster_rotations
         self.state = state
         return state
@@ -448,10 +450,8 @@ class ArapSubspace:
         energy = (
             state.quadratic
             + self.terms.rest_term
-            + np.einsum(
-                "ka,ka->", coefficients, 2.0 * state.linear + gram_coefficients - state.correction
-            )
-            - 2.0 * np.einsum("kn,kn->", rotations, components)
+            + inner(coefficients, 2.0 * state.linear + gram_coefficients - state.correction)
+            - 2.0 * inner(rotations, components)
         )
         return rotations, float(energy)
 
@@ -473,7 +473,7 @@ class ArapSubspace:
             state, coefficients, gram_coefficients, state.rotations
         )
         history = [energy]
-        pairs = state.pairs
+        lbfgs = state.lbfgs
         previous = None
         for _ in range(iterations):
             gradient = gram_coefficients - (
@@ -481,24 +481,9 @@ class ArapSubspace:
             )
             if previous is not None:
                 step, gram_step, previous_gradient = previous
-                change = gradient - previous_gradient
-                curvature = np.einsum("ka,ka->", step, change)
-                if curvature > 1e-10 * np.linalg.norm(step) * np.linalg.norm(change):
-                    pairs.append((step, change, gram_step, 1.0 / curvature))
-                    del pairs[:-_MEMORY]
-            vector = gradient.copy()
-            alphas = []
-            for step, change, _, rho in reversed(pairs):
-                alphas.append(rho * np.einsum("ka,ka->", step, vector))
-                vector -= alphas[-1] * change
-            direction = self.gram_inverse @ vector
-            gram_direction = vector.copy()
-            for (step, change, gram_step, rho), alpha in zip(pairs, reversed(alphas), strict=True):
-                weight = alpha - rho * np.einsum("ka,ka->", change, direction)
-                direction += weight * step
-                gram_direction += weight * gram_step
-            direction, gram_direction = -direction, -gram_direction
-            slope = 2.0 * np.einsum("ka,ka->", gradient, direction)
+                lbfgs.update(step, gradient - previous_gradient, gram_step)
+            direction, gram_direction = lbfgs.direction_and_image(gradient)
+            slope = 2.0 * inner(gradient, direction)
             length = 1.0
             while True:
                 candidate = coefficients + length * direction
@@ -506,8 +491,8 @@ class ArapSubspace:
                 candidate_rotations, candidate_energy = self._local_step(
                     state, candidate, gram_candidate, rotations
                 )
-                sufficient = candidate_energy <= energy + _ARMIJO * length * slope
-                if sufficient or not pairs or length <= _SHORTEST_STEP:
+                sufficient = candidate_energy <= energy + ARMIJO * length * slope
+                if sufficient or not lbfgs.pairs or length <= SHORTEST_STEP:
                     break
                 length *= 0.5
             if candidate_energy > energy:

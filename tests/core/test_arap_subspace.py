@@ -99,7 +99,7 @@ def test_lbfgs_follows_the_gram_product_through_its_steps():
     for targets in drag_poses(vertices, index[-1], steps=12):
         deformer.deform(targets, interactive=True)
     model = deformer._solver.subspace
-    assert len(model.state.pairs) >= 2
+    assert len(model.state.lbfgs.pairs) >= 2
     product = model.gram @ model.state.coefficients
     assert np.abs(model.state.gram_coefficients - product).max() <= 1e-9 * np.abs(product).max()
 

@@ -35,6 +35,26 @@ def test_the_inverse_hessian_satisfies_the_secant_condition_of_its_newest_pair()
     np.testing.assert_array_equal(lbfgs.direction(vector), -finished(lbfgs.product_pieces(vector)))
 
 
+def test_the_direction_comes_with_its_image_under_a_linear_map():
+    # A s kept with each pair and A H_0 given: A d with no product with A.
+    rng = np.random.default_rng(7)
+    mapping = rng.standard_normal((12, 12))
+
+    def image(vector):
+        return (mapping @ vector.reshape(12)).reshape(vector.shape)
+
+    solve = spd_solve(rng, 12)
+    lbfgs = Lbfgs(5, solve, lambda vector: image(solve(vector)))
+    for _ in range(8):
+        step = rng.standard_normal((4, 3))
+        lbfgs.update(step, step + 0.1 * rng.standard_normal((4, 3)), image(step))
+    assert len(lbfgs.pairs) == len(lbfgs.images) == 5
+    gradient = rng.standard_normal((4, 3))
+    direction, direction_image = lbfgs.direction_and_image(gradient)
+    np.testing.assert_allclose(direction, lbfgs.direction(gradient), atol=1e-14)
+    np.testing.assert_allclose(direction_image, image(direction), atol=1e-12)
+
+
 def test_pairs_without_positive_curvature_are_skipped():
     rng = np.random.default_rng(5)
     lbfgs = Lbfgs(5, spd_solve(rng, 12))

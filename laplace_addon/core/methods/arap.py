@@ -52,16 +52,12 @@ from ..arap_energy import ArapTerms, rest_stable_weights
 from ..arap_subspace import ArapSubspace
 from ..inner import inner
 from ..laplacian import laplacian_from_edges
-from ..lbfgs import Lbfgs
+from ..lbfgs import ARMIJO, SHORTEST_STEP, Lbfgs
 from ..pieces import finished, named
 from ..rotations import closest_rotations, rotation_from_vector, to_components, vector_from_rotation
 from ..scatter import scatter_sum
 from ..systems import build_system
 
-# The line search: Armijo's sufficient-decrease fraction, and the shortest
-# step tried before the iteration stops as converged to rounding.
-_ARMIJO = 1e-4
-_SHORTEST_STEP = 1.0 / 64
 # What an interactive deform runs: L-BFGS iterations from the warm start, the
 # cost of the solve a drag had before the converged solve existed.
 INTERACTIVE_ITERATIONS = 10
@@ -382,8 +378,8 @@ class ArapSolver:
                 candidate = displacement + length * direction
                 trial = self._local_step_pieces(targets, candidate, rotations)
                 candidate_rotations, candidate_energy = yield from named("local step", trial)
-                sufficient = candidate_energy <= energy + _ARMIJO * length * slope
-                if sufficient or length <= _SHORTEST_STEP:
+                sufficient = candidate_energy <= energy + ARMIJO * length * slope
+                if sufficient or length <= SHORTEST_STEP:
                     break
                 length *= 0.5
             if candidate_energy > energy:
