@@ -233,11 +233,18 @@ class ArapSubspace:
         self._unknown_rest = rest[unknown]
         self._blend_points = np.hstack([self._unknown_rest / spacing, np.ones((len(unknown), 1))])
         self._control_points = rest[control_vertices] / spacing
-        # The blend in single precision where its rounding allows (``_blend``): it
-        # reads half the memory, which is what bounds it. The two share W's indices.
-        self._blend_weights = weights
-        self._blend_weights_single = sp.csr_matrix(
-            (weights.data.astype(np.float32), weights.indices, weights.indptr), shape=weights.shape
+        # W by columns: scipy's product then adds each control's map into the rows
+        # it reaches, in 0.8 of the time of the row-by-row product. In single
+        # precision too, where its rounding allows (``_blend``): it reads half the
+        # memory, which is what bounds it. The two share W's indices.
+        self._blend_weights = weights.tocsc()
+        self._blend_weights_single = sp.csc_matrix(
+            (
+                self._blend_weights.data.astype(np.float32),
+                self._blend_weights.indices,
+                self._blend_weights.indptr,
+            ),
+            shape=weights.shape,
         )
         self._blend_points_single = self._blend_points.astype(np.float32)
         # The single blend's expected rounding (``_blend``): √(terms a row sums) ε₃₂
@@ -275,9 +282,13 @@ class ArapSubspace:
             sp.kron(sp.identity(3), pooling, format="csr") @ terms.covariance_operator
         ).tocsr()
         # K: a cluster's covariance depends on the few controls reaching its cells,
-        # so K is sparse (8.5% filled at 100k with the defaults): products with it
-        # read an eighth of what a dense K's do, which is what bounds an iteration.
-        self.covariance_basis = sp.csr_matrix(self._times_basis(self.covariance_operator))
+        # so K is sparse (8.5% filled at 100k with the defaults). Kept as
+        # blockdiag(K, K, K) and its transpose, for products with the three
+        # columns at once as one vector (``_columnwise``): scipy's product with a
+        # single vector takes 0.6 of the time its product with three columns does.
+        covariance_basis = sp.csr_matrix(self._times_basis(self.covariance_operator))
+        self._covariance_columns = sp.kron(sp.identity(3), covariance_basis, format="csr")
+        self._covariance_columns_t = sp.kron(sp.identity(3), covariance_basis.T, format="csr")
 
         # The handles' affine motions and their harmonic responses on the unknowns.
         handle_rest = rest[handles]
@@ -299,7 +310,6 @@ class ArapSubspace:
         eigenvalues, eigenvectors = np.linalg.eigh(self.gram)
         kept = eigenvalues > _NULL * eigenvalues.max()
         self.gram_inverse = (eigenvectors[:, kept] / eigenvalues[kept]) @ eigenvectors[:, kept].T
-        self._covariance_basis_t = self.covariance_basis.T.tocsr()
         # Each group's affine fit of its handles' motion m, (XᵀX)⁺ Xᵀ m with X its handles'
         # rows x̃ = (p, 1): linear in m, kept as one sparse (4g, h) matrix whose row
         # 4g + k has group g's entries, so that a frame fits with one product.
@@ -413,7 +423,8 @@ class ArapSubspace:
         loads[terms.load_rows] = terms.loads(rotations)
         # τ = ∇_q E_c(0) − Ũᵀ∇E(b); the 2 L₂ b terms of both gradients cancel.
         state.correction = 2.0 * (
-            self._basis_transpose_times(loads) - self._covariance_basis_t @ _rows(cluster_rotations)
+            self._basis_transpose_times(loads)
+            - _columnwise(self._covariance_columns_t, _rows(cluster_rotations))
         )
         state.coefficients = np.zeros((4 * self.control_count, 3))
         state.gram_coefficients = np.zeros_like(state.coefficients)  # Γ q
@@ -438,11 +449,13 @@ class ArapSubspace:
         self._follow(targets)
         coefficients, rotations, history = self._iterate(state, iterations, stall)
         state.coefficients, state.rotations, state.history = coefficients, rotations, history
-        return self._blend(coefficients) + state.offset, rotations
+        return self._blend(coefficients, state.offset), rotations
 
     def _local_step(self, state, coefficients, gram_coefficients, rotations):
         """The rotations at `coefficients` q (one Newton step from `rotations`) and E(q, R)."""
-        components = _components(state.covariances + self.covariance_basis @ coefficients)
+        components = _components(
+            state.covariances + _columnwise(self._covariance_columns, coefficients)
+        )
         # One Newton step from the last rotations, as the full local step takes
         # (arap_energy.py): it never lowers tr(RᵀS), so the energy never
         # increases, and the fixed points are the exact local step's.
@@ -477,7 +490,9 @@ class ArapSubspace:
         previous = None
         for _ in range(iterations):
             gradient = gram_coefficients - (
-                self._covariance_basis_t @ _rows(rotations) - state.linear + 0.5 * state.correction
+                _columnwise(self._covariance_columns_t, _rows(rotations))
+                - state.linear
+                + 0.5 * state.correction
             )
             if previous is not None:
                 step, gram_step, previous_gradient = previous
@@ -507,8 +522,8 @@ class ArapSubspace:
         state.gram_coefficients = gram_coefficients
         return coefficients, rotations, history
 
-    def _blend(self, coefficients):
-        """Ũ q, (u, 3) float32 or float64 (below): (p/ρ, 1) times W [A_c; t_c − A_cᵀ p_c/ρ].
+    def _blend(self, coefficients, offset):
+        """`offset` + Ũ q, (u, 3) float64: (p/ρ, 1) times W [A_c; t_c − A_cᵀ p_c/ρ].
 
         Column 4c + k of Ũ is w_c x̂_c,k with x̂_c = ((p − p_c)/ρ, 1), so with A_c the
         first three rows of the control's 4 × 3 map q_c and t_c its last,
@@ -516,26 +531,39 @@ class ArapSubspace:
         has a quarter of Ũ's entries. Each map is laid out transposed (3 × 4), so
         that the contraction with (p/ρ, 1) runs along contiguous rows of four.
 
-        In single precision, that of Blender's own coordinates, while its expected
-        rounding stays below ``_SINGLE_ROUNDING`` of the diagonal: √(terms) ε₃₂
-        times the largest term (p/ρ)ᵀ A_c + t_c − (p_c/ρ)ᵀ A_c can reach, which
-        on the tubes' drags estimates 1.4e-6 and measures 1.4e-7. In double when
-        the maps are large and cancel, as in a basis with more controls than the
-        unknowns can tell apart.
+        In single precision (``_blends_single``) where its rounding allows: it
+        reads half the memory, which is what bounds it.
         """
-        maps = coefficients.reshape(-1, 4, 3).copy()
-        maps[:, 3] -= np.einsum("ck,cka->ca", self._control_points, maps[:, :3])
-        largest_term = self._point_extent * np.abs(maps[:, :3]).max(initial=0.0) + np.abs(
-            maps[:, 3]
-        ).max(initial=0.0)
+        maps = self._control_maps(coefficients)
+        single = self._blends_single(maps)
         transposed = maps.transpose(0, 2, 1).reshape(-1, 12)
-        if self._single_rounding * largest_term <= _SINGLE_ROUNDING:
+        if single:
             weights, points = self._blend_weights_single, self._blend_points_single
             transposed = transposed.astype(np.float32)
         else:
             weights, points = self._blend_weights, self._blend_points
         blended = (weights @ transposed).reshape(-1, 3, 4)
-        return np.einsum("uk,uak->ua", points, blended)
+        return np.add(offset, np.einsum("uk,uak->ua", points, blended))
+
+    def _control_maps(self, coefficients):
+        """(m, 4, 3): each control's linear part A_c and its t_c − A_cᵀ p_c/ρ."""
+        maps = coefficients.reshape(-1, 4, 3).copy()
+        maps[:, 3] -= np.einsum("ck,cka->ca", self._control_points, maps[:, :3])
+        return maps
+
+    def _blends_single(self, maps):
+        """Whether `maps` (``_control_maps``) blend in single precision, Blender's own.
+
+        While the expected rounding stays below ``_SINGLE_ROUNDING`` of the diagonal:
+        √(terms) ε₃₂ times the largest term (p/ρ)ᵀ A_c + t_c − (p_c/ρ)ᵀ A_c can
+        reach, which on the tubes' drags estimates 1.4e-6 and measures 1.4e-7.
+        Not when the maps are large and cancel, as in a basis with more controls
+        than the unknowns can tell apart.
+        """
+        largest_term = self._point_extent * np.abs(maps[:, :3]).max(initial=0.0) + np.abs(
+            maps[:, 3]
+        ).max(initial=0.0)
+        return bool(self._single_rounding * largest_term <= _SINGLE_ROUNDING)
 
     def cell_rotations(self, cluster_rotations):
         """The active cells' (9, cells) rotations: each its cluster's of (9, clusters)."""
@@ -584,7 +612,10 @@ def _in_parallel(function, arguments):
 
     For the bind's sparse products, which scipy runs without the GIL: two
     threads take 0.6 of the time of one on igea's Gram products. More would
-    each hold copies of their operands at once.
+    each hold copies of their operands at once. Not for a frame's products,
+    which last a few milliseconds: a kernel may wake a thread for so short a
+    task on the waking one's core (the benchmark machine's does), and two
+    threads then take as long as one.
     """
     arguments = list(arguments)
     threads = min(len(arguments), _THREADS, os.cpu_count() or 1)
@@ -592,6 +623,11 @@ def _in_parallel(function, arguments):
         return [function(argument) for argument in arguments]
     with ThreadPoolExecutor(max_workers=threads) as executor:
         return list(executor.map(function, arguments))
+
+
+def _columnwise(block_diagonal, values):
+    """blockdiag(A, A, A) times `values` (c, 3), column by column: (r, 3)."""
+    return (block_diagonal @ values.T.ravel()).reshape(3, -1).T
 
 
 def _sample(vertices, rng):

@@ -5,7 +5,7 @@ import pytest
 import scipy.sparse as sp
 
 from laplace_addon.core import LaplacianDeformer
-from laplace_addon.core.arap_subspace import ArapSubspace
+from laplace_addon.core.arap_subspace import ArapSubspace, _columnwise
 from laplace_addon.core.methods import arap
 from tests.meshes import diagonal, tube, twisted_targets
 
@@ -73,21 +73,30 @@ def test_products_with_the_basis_are_those_of_the_basis_formed():
     def assert_close(computed, expected, share=1e-12):
         assert np.abs(computed - expected).max() <= share * np.abs(expected).max()
 
+    rng = np.random.default_rng(0)
     assert_close(model.gram, (basis.T @ model.terms.deformed_lengths @ basis).toarray())
-    assert_close(model.covariance_basis.toarray(), (model.covariance_operator @ basis).toarray())
-    fields = np.random.default_rng(0).standard_normal((len(model.rest), 3))
+    covariance_basis = model.covariance_operator @ basis
+    coefficients = rng.standard_normal((4 * model.control_count, 3))
+    assert_close(
+        _columnwise(model._covariance_columns, coefficients), covariance_basis @ coefficients
+    )
+    rows = rng.standard_normal((3 * model.cluster_count, 3))
+    assert_close(_columnwise(model._covariance_columns_t, rows), covariance_basis.T @ rows)
+    fields = rng.standard_normal((len(model.rest), 3))
     assert_close(model._basis_transpose_times(fields), basis.T @ fields)
     # A drag's maps blend in single precision, within 1e-6 of the diagonal; maps
     # large enough to lose that blend in double.
     coefficients = model.state.coefficients
-    blended = model._blend(coefficients)
-    assert blended.dtype == np.float32
-    extent = np.linalg.norm(np.ptp(model.rest, axis=0))
-    assert np.abs(blended - (basis @ coefficients)[model.unknown]).max() <= 1e-6 * extent
-    large = 1e6 * coefficients
-    blended = model._blend(large)
+    offset = rng.standard_normal((len(model.unknown), 3))
+    assert model._blends_single(model._control_maps(coefficients))
+    blended = model._blend(coefficients, offset)
     assert blended.dtype == np.float64
-    assert_close(blended, (basis @ large)[model.unknown])
+    extent = np.linalg.norm(np.ptp(model.rest, axis=0))
+    exact = (basis @ coefficients)[model.unknown] + offset
+    assert np.abs(blended - exact).max() <= 1e-6 * extent
+    large = 1e6 * coefficients
+    assert not model._blends_single(model._control_maps(large))
+    assert_close(model._blend(large, offset), (basis @ large)[model.unknown] + offset)
 
 
 def test_lbfgs_follows_the_gram_product_through_its_steps():
