@@ -8,10 +8,15 @@ converged solve, resumable between pieces of bounded cost), running pieces
 while the next is expected to end within ``SLICE_SECONDS`` and then returning
 to Blender's main loop, so a call blocks it for a slice, overrun only by a
 piece that takes longer than the ones like it before. Every
-``PREVIEW_SECONDS`` the latest shape the solve reached is written (each of
-lower energy than the last: the mesh settles in view), and when the solve has
+``PREVIEW_SECONDS`` or more the latest shape the solve reached is written (each
+of lower energy than the last: the mesh settles in view), and when the solve has
 converged its shape is; the panel says "Refining…" meanwhile and "Converged"
-after (``label``).
+after (``label``). A preview costs its write and what Blender's main loop does
+with the written mesh before it is back to its pace (the evaluation of the mesh
+and what depends on it, the redraws: a viewport's anti-aliasing redraws a
+changed scene several times): measured at each (``_PreviewCost``), it spaces
+the next so that previews take at most ``PREVIEW_SHARE`` of the refinement's
+time, however heavy the scene or slow its drawing.
 
 Any solve of the object (a new move, a frame change, an operator) supersedes
 a running refinement: the scheduler cancels it, and the timer drops one that
@@ -25,6 +30,7 @@ Refinements are kept by object name, with the binding they refine; ``reset``
 drops them all (file load, undo, unregister).
 """
 
+import collections
 import dataclasses
 from time import perf_counter
 
@@ -45,7 +51,49 @@ SETTLE_SECONDS = 0.1
 # settle, seldom enough that the redraws cost little of the solve (the write and
 # the evaluation after it take ~1.5 ms at 10⁵ vertices in the bpy module).
 PREVIEW_SECONDS = 0.25
+# The most of a refinement's time its previews may take. Under a software
+# renderer (Blender 4.3.2 under Xvfb) each redraw of a 20,000-vertex tube took
+# ~0.22 s, and the viewport redrew several times after each change: with one
+# preview every 0.25 s the timer ran every 0.26 s, 24 s to "Converged" for 2.3 s
+# of solving.
+PREVIEW_SHARE = 0.2
+# The main loop is back to its pace after a preview once the gap between two of
+# the timer's calls (beyond the wait it asked for) is within this much, or half,
+# of the smallest of the last few before the preview; a preview's cost is
+# counted over at most _PREVIEW_CALLS calls.
+_SETTLED_SECONDS = 0.002
+_PREVIEW_CALLS = 32
+_RECENT_GAPS = 8
 REFINING, CONVERGED = "Refining…", "Converged"
+
+
+@dataclasses.dataclass
+class _PreviewCost:
+    """Seconds a refinement's last preview cost: its write, and the main loop's gaps
+    between the timer's calls beyond their usual, until they are back to it."""
+
+    seconds: float = 0.0  # the last measured
+    counting: float = None  # the current preview's so far, while the loop has not settled
+    usual: float = 0.0  # the loop's gap before it
+    calls: int = 0
+
+    def written(self, seconds, usual):
+        self.counting, self.usual, self.calls = seconds, usual, 0
+
+    def gap(self, seconds):
+        """One gap between two calls of the timer (seconds beyond the wait it asked for)."""
+        if self.counting is None:
+            return
+        self.counting += max(seconds - self.usual, 0.0)
+        self.calls += 1
+        settled = seconds <= self.usual + max(0.5 * self.usual, _SETTLED_SECONDS)
+        if settled or self.calls >= _PREVIEW_CALLS:
+            self.seconds, self.counting = self.counting, None
+
+    @property
+    def estimate(self):
+        """The last preview's cost, or the current one's so far if already more."""
+        return max(self.seconds, self.counting or 0.0)
 
 
 @dataclasses.dataclass
@@ -55,10 +103,14 @@ class _Entry:
     solved_matrices: list  # the handles' solved poses its interactive shape was for
     not_before: float  # clock time at which it may run
     shown_at: float  # clock time of its last preview (of its start before the first)
+    preview_cost: _PreviewCost = dataclasses.field(default_factory=_PreviewCost)
 
 
 _running = {}  # object name → _Entry
 _converged = set()  # names of objects showing a refined shape
+# The main loop's pace: when the timer's next call is due, and its last gaps.
+_next_due = None
+_gaps = collections.deque(maxlen=_RECENT_GAPS)
 
 
 def start(obj):
@@ -105,13 +157,20 @@ def refining_names():
 def refine_pending():
     """The timer: one slice of refinement over the objects whose handles settled.
 
-    Writes each refinement's latest shape if its last was shown ``PREVIEW_SECONDS``
-    ago, then runs its pieces, in turn, within ``SLICE_SECONDS`` of the call
-    (``Refinement.run``); writes each that converged. Returns the interval to
-    the next call, or None (the timer ends) when none is left.
+    Writes each refinement's latest shape once its preview interval has passed
+    since the last (``_preview_interval``), then runs its pieces, in turn,
+    within ``SLICE_SECONDS`` of the call (``Refinement.run``); writes each that
+    converged. Returns the interval to the next call, or None (the timer ends)
+    when none is left.
     """
+    global _next_due
     clock = perf_counter  # the module's, read at each call, so that another can stand in
     begin = clock()
+    if _next_due is not None:
+        gap = max(begin - _next_due, 0.0)
+        for entry in _running.values():
+            entry.preview_cost.gap(gap)
+        _gaps.append(gap)
     for name in sorted(_running):
         entry = _running[name]
         obj = bpy.data.objects.get(name)
@@ -120,11 +179,13 @@ def refine_pending():
             continue
         if entry.not_before > begin or clock() - begin >= SLICE_SECONDS:
             continue
-        if begin - entry.shown_at >= PREVIEW_SECONDS:
+        if begin - entry.shown_at >= _preview_interval(entry):
             shape = entry.refinement.take_preview()
             if shape is not None:
+                writing = clock()
                 _write(obj, entry, shape)
                 entry.shown_at = clock()
+                entry.preview_cost.written(entry.shown_at - writing, min(_gaps, default=0.0))
         left = SLICE_SECONDS - (clock() - begin)
         if left <= 0:
             continue
@@ -143,10 +204,20 @@ def refine_pending():
                 _converged.add(obj.name)
                 lifecycle.redraw_sidebars()
     if not _running:
+        _next_due = None
+        _gaps.clear()
         lifecycle.redraw_sidebars()
         return None
-    waits = [entry.not_before - clock() for entry in _running.values()]
-    return max(min(waits), 0.0)
+    returned = clock()
+    wait = max(min(entry.not_before - returned for entry in _running.values()), 0.0)
+    _next_due = returned + wait
+    return wait
+
+
+def _preview_interval(entry):
+    """Seconds from `entry`'s last preview to its next: PREVIEW_SECONDS, or more for a
+    costly one, so that previews take at most PREVIEW_SHARE of the time."""
+    return max(PREVIEW_SECONDS, entry.preview_cost.estimate / PREVIEW_SHARE)
 
 
 def _still_current(obj, entry):
@@ -185,7 +256,10 @@ def _solved_matrices(obj):
 
 def reset():
     """Unregister the timer if it waits; drop every refinement (load, undo, unregister)."""
+    global _next_due
     if bpy.app.timers.is_registered(refine_pending):
         bpy.app.timers.unregister(refine_pending)
     _running.clear()
     _converged.clear()
+    _next_due = None
+    _gaps.clear()

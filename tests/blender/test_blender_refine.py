@@ -139,6 +139,36 @@ def test_the_shape_is_shown_settling_while_it_refines(bound_strip, interactive, 
     assert all(np.abs(preview - refined).max() < farthest for preview in previews)
 
 
+@pytest.mark.parametrize("redraws", [[], [0.5], [0.2] * 6], ids=["free", "one", "several"])
+def test_previews_take_a_bounded_share_of_the_refinement(bound_strip, interactive, clock, redraws):
+    # After each preview Blender's main loop takes the `redraws` seconds on the
+    # clock before the timer's next calls (it evaluates and redraws the written
+    # mesh, a viewport's anti-aliasing several times): a heavy scene, or none.
+    obj, empty = bound_strip
+    drag(empty, 1.0)
+    settle(clock)
+    clock.tick = refinement.SLICE_SECONDS / 4
+    shown, written_at, pending = [positions(obj)], [], []
+    start = clock.now
+    while refinement.refine_pending() is not None:
+        now = positions(obj)
+        if not np.array_equal(now, shown[-1]):
+            shown.append(now)
+            written_at.append(clock.now)
+            pending = list(redraws)
+        bpy.context.view_layer.update()
+        if pending:
+            clock.now += pending.pop(0)
+    assert stats(obj).result == "refined"
+    previews = written_at[:-1]  # the last write is the result
+    assert len(previews) >= 2
+    # Each preview comes once its interval has passed since the last, at a call.
+    cost = sum(redraws)
+    shortest = max(refinement.PREVIEW_SECONDS, cost / refinement.PREVIEW_SHARE)
+    assert np.diff(previews).min() >= shortest - refinement.SLICE_SECONDS
+    assert cost * len(previews) <= refinement.PREVIEW_SHARE * (clock.now - start)
+
+
 def test_a_move_interrupts_the_refinement_and_its_result_is_never_written(
     bound_strip, interactive, clock
 ):

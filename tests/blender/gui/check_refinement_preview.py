@@ -11,9 +11,14 @@ drags the Empty in twelve timer steps as a mouse drag would move it, then watche
 label and the mesh every 0.1 s until the label reads "Converged": it prints one
 ``LAPLACE-CHECK`` line with how many shapes the mesh showed while "Refining…", when the label
 turned, and the refined shape's distance from a cold converged solve of the same pose (a
-frame change); it takes screenshots to /tmp (``import -window root``) mid-refinement and
-after, and quits with status 0. Blender 4.3.2, 2026-12-22: 25 shapes shown over 18 s, the
-refined shape 4e-6 of the diagonal from the cold one.
+frame change), and how long of that the refinement spent solving; it takes screenshots to
+/tmp (``import -window root``) mid-refinement and after, and quits with status 0. It tags
+only the sidebars for redraw, as the panel's label does: a viewport redraw takes ~0.2 s
+under Xvfb's software renderer, so watching with them slowed what it watched. Blender 4.3.2,
+2026-12-22: 25 shapes shown over 18 s, the refined shape 4e-6 of the diagonal from the cold
+one. 2026-12-25, ``-- auto`` (the reduced model), the previews spaced by their cost:
+"Converged" after 7 s, 2.1 s of it solving, 2 shapes shown (24 s, 31 shapes, at one every
+0.25 s).
 
 ``-- auto`` drags as a new user does (the default: on this tube the reduced model, which the
 line names). ``-- subspace`` after the script (``run_check.sh check_refinement_preview "label
@@ -50,6 +55,7 @@ class Check:
         self.shown = []
         self.stopped = None
         self.shot_mid = False
+        self.solving = None  # the running core.refinement.Refinement, once seen
 
     def drag(self):
         """One step of the drag: the Empty turned and moved a twelfth of the way."""
@@ -75,10 +81,12 @@ class Check:
             self.shown = [now]
             return 0.1
         if label == self.refinement.REFINING:
+            entry = self.refinement._running.get(self.obj.name)
+            self.solving = entry.refinement if entry is not None else self.solving
             if not np.array_equal(now, self.shown[-1]):
                 self.shown.append(now)
             redraw()
-            if len(self.shown) >= 3 and not self.shot_mid:
+            if len(self.shown) >= 2 and not self.shot_mid:
                 subprocess.run(["import", "-window", "root", "/tmp/laplace-refining.png"])
                 self.shot_mid = True
             if elapsed < 120.0:
@@ -99,7 +107,8 @@ class Check:
             f"of the diagonal; drag's shape vs refined "
             f"{np.abs(self.shown[0] - refined).max() / size:.1e}; drag model {DRAG_MODEL} "
             f"({self.chosen}), "
-            f"median step solve {1000 * np.median(self.solve_seconds):.1f} ms",
+            f"median step solve {1000 * np.median(self.solve_seconds):.1f} ms; the refinement "
+            f"solved for {self.solving.seconds if self.solving else 0.0:.1f} s of them",
             flush=True,
         )
         bpy.ops.wm.quit_blender()
@@ -107,9 +116,13 @@ class Check:
 
 
 def redraw():
+    """The sidebars, for the screenshots' label: not the viewports, whose redraws under a
+    software renderer take ~0.2 s each and would slow the refinement they watch."""
     for window in bpy.context.window_manager.windows:
         for area in window.screen.areas:
-            area.tag_redraw()
+            for region in area.regions:
+                if region.type == "UI":
+                    region.tag_redraw()
 
 
 def start():
