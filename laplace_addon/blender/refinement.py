@@ -2,12 +2,12 @@
 
 A drag shows ``arap``'s interactive shape (``lifecycle.solve_live(...,
 interactive=True)``). Once the handles have been still for ``SETTLE_SECONDS``,
-a persistent ``bpy.app.timers`` callback (``refine_pending``) continues the
-converged solve from that shape (``core.refinement``: the engine's
-converged solve, resumable between pieces of bounded cost), running pieces
-while the next is expected to end within ``SLICE_SECONDS`` and then returning
-to Blender's main loop, so a call blocks it for a slice, overrun only by a
-piece that takes longer than the ones like it before. Every
+a persistent ``bpy.app.timers`` callback (``refine_pending``) runs the
+converged solve of its handles' pose (``core.refinement``: the engine's
+converged solve, cold as a render's, resumable between pieces of bounded cost),
+running pieces while the next is expected to end within ``SLICE_SECONDS`` and
+then returning to Blender's main loop, so a call blocks it for a slice, overrun
+only by a piece that takes longer than the ones like it before. Every
 ``PREVIEW_SECONDS`` or more the latest shape the solve reached is written (each
 of lower energy than the last: the mesh settles in view), and when the solve has
 converged its shape is; the panel says "Refining…" meanwhile and "Converged"

@@ -436,8 +436,9 @@ class LaplacianDeformer:
         warm_start : ``arap`` and the iterative ``lse``; False starts from the rest
             shape instead of the previous result, for reproducible one-shot
             deformations (``lse`` differs only within its solver's tolerance);
-            a converged ``arap`` solve lands within its tolerance of the same
-            minimum from either start
+            a converged ``arap`` solve lands in the minimum nearest its start,
+            which after a long move need not be the cold start's (ARAP's energy
+            is not convex: methods/arap.py)
         interactive : ``arap`` only (the others ignore it): return a shape
             fast enough for a drag instead of the converged one, as
             ``stats.drag_model`` says: ``methods.arap.INTERACTIVE_ITERATIONS``
@@ -529,15 +530,16 @@ class LaplacianDeformer:
             self._solver.reset()
 
     def refinement(self):
-        """The converged shape of the last deform, continued from its interactive shape.
+        """The converged shape of the last deform, in pieces, for its interactive shape's targets.
 
         For a drag that stopped: ``arap``'s converged solve (Newton–CG, as a
-        ``deform`` without `interactive` runs it) from the last
-        ``deform(..., interactive=True)``'s result, in pieces of bounded cost to
-        be run whenever there is time (refinement.py). ARAP's energy is not
-        convex: from a drag's shape the solve can land in another minimum than
-        the cold one of a frame change (after the reduced model's drag it
-        therefore starts cold, as a frame change does: methods/arap.py).
+        ``deform`` without `interactive` runs it) of the last
+        ``deform(..., interactive=True)``'s targets, in pieces of bounded cost to
+        be run whenever there is time (refinement.py). It starts cold, as a
+        frame change does, so that its shape is a render's exactly: ARAP's
+        energy is not convex, and from a drag's shape the solve can land in
+        another minimum (methods/arap.py). Its previews are below the drag
+        shape's energy.
 
         Returns
         -------

@@ -1,8 +1,9 @@
 """A converged solve run in slices: refining a drag's interactive shape once the handles stop.
 
-``LaplacianDeformer.refinement()`` continues ``arap``'s converged solve
-(arap_newton.py: trust-region Newton–CG on E(V′) = min_R E(V′, R)) from the
-last interactive result. The solve is a generator of pieces (pieces.py), each of
+``LaplacianDeformer.refinement()`` runs ``arap``'s converged solve
+(arap_newton.py: trust-region Newton–CG on E(V′) = min_R E(V′, R)) for the
+last interactive result's targets, cold as a render's, so that the refined
+shape is the render's. The solve is a generator of pieces (pieces.py), each of
 bounded cost: a sparse product over the cells (covariances, loads), a
 gradient's residual, a block of cells of a linearization, a Hessian product or
 a local step, a back-substitution with the bind's factor, a few curvature

@@ -12,17 +12,12 @@ TOLERANCE = 1e-5
 
 
 def bound(small_tube, **options):
-    """An arap deformer whose cold interactive shape (from rest) is far from converged."""
+    """An arap deformer whose cold interactive shape (from rest, by default) is far from
+    converged."""
     vertices, faces, anchors, handles = small_tube
+    options.setdefault("initial_guess", "rest")
     deformer = LaplacianDeformer(
-        vertices,
-        faces,
-        anchors,
-        handles,
-        method="arap",
-        tolerance=TOLERANCE,
-        initial_guess="rest",
-        **options,
+        vertices, faces, anchors, handles, method="arap", tolerance=TOLERANCE, **options
     )
     return deformer, twisted_targets(vertices, handles, degrees=120)
 
@@ -47,9 +42,8 @@ def test_refinement_reaches_the_cold_converged_shape(small_tube):
     scale = diagonal(small_tube[0])
     # The interactive shape was far from converged; the refined one is not.
     assert np.abs(interactive - cold).max() > 100 * TOLERANCE * scale
-    # Two converged solves from different starts: each within a few steps of the
-    # tolerance of the minimum (their quadratic last steps land closer).
-    assert np.abs(refined - cold).max() <= 10 * TOLERANCE * scale
+    # The refinement solves cold, as a frame change or a render does: their shape.
+    assert np.abs(refined - cold).max() <= 1e-12 * scale
     np.testing.assert_array_equal(refined[small_tube[3]], targets)  # hard handles exact
     np.testing.assert_array_equal(refined[small_tube[2]], small_tube[0][small_tube[2]])
 
@@ -61,10 +55,11 @@ def test_the_refined_energy_is_the_converged_one_and_becomes_the_warm_start(smal
     run_to_the_end(deformer.refinement())
     refined_energy = deformer.stats.energy
     history = np.array(deformer.stats.energy_history)
-    assert history[0] == pytest.approx(interactive_energy)
     assert (np.diff(history) <= 0).all() and refined_energy < interactive_energy
+    # Cold, as a frame change solves: the same iterates to the same energy.
     deformer.deform(targets, warm_start=False)
-    assert refined_energy == pytest.approx(deformer.stats.energy, rel=1e-6)
+    np.testing.assert_allclose(deformer.stats.energy_history, history, rtol=1e-12)
+    assert refined_energy == pytest.approx(deformer.stats.energy, rel=1e-12)
     # Warm from the refined shape, a converged deform has (almost) nothing left to do:
     # a few Newton steps that barely move. (How many is decided at rounding level: its
     # first trust region is the local/global step's length, shorter than Newton's
@@ -136,13 +131,11 @@ def test_a_deform_between_slices_makes_the_refinement_stale(small_tube):
         refinement.step()
     assert refinement.positions is None  # its result is never produced
     assert deformer.stats.result == "interactive"
-    # The new interactive result stands and is refined in turn, from itself.
-    moved_on_energy = deformer.stats.energy
+    # The new interactive result stands and is refined in turn, for its own targets.
     refined = run_to_the_end(deformer.refinement())
-    assert deformer.stats.energy_history[0] == pytest.approx(moved_on_energy)
     cold = deformer.deform(targets * 1.1, warm_start=False)
-    assert np.abs(refined - cold).max() <= 10 * TOLERANCE * diagonal(small_tube[0])
-    assert np.abs(moved_on - cold).max() > np.abs(refined - cold).max()
+    assert np.abs(refined - cold).max() <= 1e-12 * diagonal(small_tube[0])
+    assert np.abs(moved_on - cold).max() > 0.0
 
 
 def test_only_an_interactive_arap_result_can_be_refined(small_tube):
@@ -228,17 +221,20 @@ def test_a_slice_exceeds_its_budget_by_at_most_one_piece(small_tube, monkeypatch
     assert np.abs(refinement.positions - cold).max() <= 10 * TOLERANCE * diagonal(small_tube[0])
 
 
-def test_every_piece_is_bounded_and_the_pieces_change_no_iterate(small_tube, monkeypatch):
+@pytest.mark.parametrize("initial_guess", ["rest", "harmonic"])
+def test_every_piece_is_bounded_and_the_pieces_change_no_iterate(
+    small_tube, monkeypatch, initial_guess
+):
     # Blocks far smaller than the mesh, so that its 160 cells make several of them.
     cells, pairs = 16, 1
     monkeypatch.setattr(rotations, "_BLOCK", cells)
     monkeypatch.setattr(arap_newton, "_CELLS", cells)
     monkeypatch.setattr(lbfgs, "PAIRS_PER_PIECE", pairs)
-    deformer, targets = bound(small_tube)
-    unsliced = bound(small_tube)[0]
+    deformer, targets = bound(small_tube, initial_guess=initial_guess)
+    unsliced = bound(small_tube, initial_guess=initial_guess)[0]
     for each in (deformer, unsliced):
         each.deform(targets, interactive=True)
-    converged = unsliced.deform(targets)  # the same solve from the same start, at once
+    converged = unsliced.deform(targets, warm_start=False)  # the same solve, cold, at once
     # Every part of the work whose cost grows with the mesh, logged as it runs.
     work = []
 

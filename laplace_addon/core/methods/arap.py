@@ -23,15 +23,15 @@ unknowns two ways:
   (arap_subspace.py, "subspace"), built by ``prepare_drag`` or the first
   interactive deform.
 
-``refinement`` runs the converged solve from the last (interactive) result as
-a generator of pieces, for a caller that has time only in slices (a drag that
-stopped: core/refinement.py); after a reduced drag (arap_subspace.py) it starts
-cold instead, as a render does.
+``refinement`` runs the converged solve of the last (interactive) result's
+targets as a generator of pieces, for a caller that has time only in slices (a
+drag that stopped: core/refinement.py), cold, as a render solves.
 
 Both start from the previous result (warm start) or, cold, from the harmonic
 guess (each handle group's best rotation, interpolated over the mesh [Zayer et
-al. 2005]) or the rest shape. A converged result does not depend on the start
-beyond the tolerance, so a warm start only saves time.
+al. 2005]) or the rest shape. ARAP's energy is not convex: a converged result
+from a warm start lies in the minimum nearest the previous one, which after a
+long move need not be the cold start's (``refinement`` gives examples).
 
 Negative cotangent weights are raised to zero unless ``keep_negative_weights``
 (arap_energy.py says why).
@@ -239,7 +239,7 @@ class ArapSolver:
         return displacement
 
     def refinement(self, targets, accepted=None):
-        """The converged solve continued from the last result, in pieces: a generator.
+        """The converged solve of the last (interactive) result's targets, in pieces: a generator.
 
         It yields each piece's name after it, pieces of bounded cost (``arap_newton.converging``)
         and returns the converged displacement (u, 3), which becomes the warm
@@ -247,27 +247,31 @@ class ArapSolver:
         a Hessian of its own, so a deform between two pieces leaves it intact;
         the warm start it began from is not changed until it finishes.
         `accepted`, if given, is called with the displacement (u, 3) and energy of
-        each iterate the solve keeps on the way, every one of lower energy than the last.
+        each iterate the solve keeps on the way below the interactive shape's
+        energy, every one lower than the last: a preview never shows a worse shape.
 
-        After the reduced model's drag (``drag_model="subspace"``) it starts cold,
-        as a frame change or render solves: from its stiff shape the solve can
-        land in another of ARAP's minima (a 20k tube bent 90°: 6.6% of the
-        diagonal from the cold one, in a real Blender), and the cold start is as
-        fast from that far. Only iterates below the drag shape's energy reach
-        `accepted` then, so that a preview never shows a worse shape than the drag's.
+        It starts cold, as a frame change or a render solves, so that the refined
+        shape is theirs exactly: ARAP's energy is not convex, and from a drag's
+        shape the solve can land in another minimum (after 12-step drags:
+        tube-20k bent 22.5° from rest, 8% of the diagonal away; the bar twisted
+        the last tenth of its 135°, 0.75%; after the reduced model's stiff
+        shape, a 20k tube bent 90° in a real Blender, 6.6%). It is faster too,
+        except after the smallest moves: from a long drag the shape carries errors
+        in the slow modes the harmonic guess does not (the bar's full twist: 7
+        Newton iterations cold, 100 from the drag's shape; tube-20k: 15 against
+        29; a move of 3% of the bend from a converged shape: 15 against 12).
         """
-        cold = self._drag_continues
-        if cold and accepted is not None:
+        if accepted is not None:
             displacement, rotations = self.previous
-            shown = self._local_step(targets, displacement, rotations)[1]
+            drag_shape = self._local_step_pieces(targets, displacement, rotations)
+            shown = (yield from named("drag shape", drag_shape))[1]
             forward = accepted
 
             def accepted(displacement, energy):
                 if energy < shown:
                     forward(displacement, energy)
 
-        state = self._start(targets, warm_start=not cold)
-        yield "start"
+        state = yield from named("start", self._start_pieces(targets, warm_start=False))
         hessian = arap_newton.ReducedHessian(
             self.terms, self.system.matrix, self.problem.unknown, len(self.problem.rest)
         )
@@ -289,6 +293,11 @@ class ArapSolver:
 
         `loads` are those of `rotations` when already at hand (a warm start), else None.
         """
+        return finished(self._start_pieces(targets, warm_start))
+
+    def _start_pieces(self, targets, warm_start):
+        """``_start`` in pieces: a generator, each a sparse product, a back-substitution
+        or a local step's piece (``_local_step_pieces``)."""
         problem, options = self.problem, self.problem.options
         terms, system = self.terms, self.system
         if warm_start and self.previous is not None:
@@ -298,16 +307,21 @@ class ArapSolver:
             # Their loads give both the energy here and the first gradient.
             displacement, rotations = self.previous
             loads = terms.loads(rotations)
+            yield "loads"
             positions = self._positions(targets, displacement)
             energy = terms.energy(positions, loads) + self._soft_penalty_energy(positions, targets)
             return targets, displacement, rotations, energy, loads
         rotations = None
         displacement = np.zeros_like(self.unknown_rest)
         if options.initial_guess == "harmonic":
-            rotations = self._harmonic_rotations(targets)
+            rotations = yield from named("harmonic rotations", self._harmonic_rotations(targets))
+            loads = terms.loads(rotations)
+            yield "loads"
             moved = targets - problem.rest[problem.handles]
-            displacement = system.solve(moved, self._extra(terms.loads(rotations)))
-        rotations, energy = self._local_step(targets, displacement, rotations)
+            displacement = system.solve(moved, self._extra(loads))
+            yield "harmonic guess"
+        local_step = self._local_step_pieces(targets, displacement, rotations)
+        rotations, energy = yield from named("local step", local_step)
         return targets, displacement, rotations, energy, None
 
     def _positions(self, targets, displacement):
@@ -448,7 +462,10 @@ class ArapSolver:
         )
 
     def _harmonic_rotations(self, targets):
-        """Rotations of the active cells for the harmonic initial guess, (9, cells) component-major.
+        """The harmonic initial guess's rotations of the active cells: a generator of pieces.
+
+        It returns them (9, cells) component-major, after two pieces: the groups'
+        rotations, then their interpolation (a back-substitution).
 
         Each connected handle group's best rotation (Kabsch: closest rotation to
         Σ (u − ū)(v − v̄)ᵀ) becomes a rotation vector on its vertices; anchors and
@@ -464,10 +481,12 @@ class ArapSolver:
         target_centered = targets - (scatter_sum(groups, targets, count) / sizes)[groups]
         outer = target_centered[:, :, None] * rest_centered[:, None, :]
         group_rotations = closest_rotations(scatter_sum(groups, outer, count))
+        yield "groups"
         handle_vectors = vector_from_rotation(group_rotations)[groups]
         vectors = np.zeros_like(problem.rest)
         vectors[problem.handles] = handle_vectors
         vectors[problem.unknown] = self.system.solve(handle_vectors)
+        yield "interpolated"
         return to_components(rotation_from_vector(vectors[self.terms.active]))
 
     def _soft_penalty_energy(self, positions, targets):
