@@ -14,9 +14,10 @@ converged its shape is; the panel says "Refining…" meanwhile and "Converged"
 after (``label``). A preview costs its write and what Blender's main loop does
 with the written mesh before it is back to its pace (the evaluation of the mesh
 and what depends on it, the redraws: a viewport's anti-aliasing redraws a
-changed scene several times): measured at each (``_PreviewCost``), it spaces
-the next so that previews take at most ``PREVIEW_SHARE`` of the refinement's
-time, however heavy the scene or slow its drawing.
+changed scene several times): measured at each (``_PreviewCost``, kept per
+object from one refinement to the next), it spaces the next so that previews
+take at most ``PREVIEW_SHARE`` of the refinement's time, however heavy the
+scene or slow its drawing.
 
 Any solve of the object (a new move, a frame change, an operator) supersedes
 a running refinement: the scheduler cancels it, and the timer drops one that
@@ -103,11 +104,12 @@ class _Entry:
     solved_matrices: list  # the handles' solved poses its interactive shape was for
     not_before: float  # clock time at which it may run
     shown_at: float  # clock time of its last preview (of its start before the first)
-    preview_cost: _PreviewCost = dataclasses.field(default_factory=_PreviewCost)
+    preview_cost: _PreviewCost
 
 
 _running = {}  # object name → _Entry
 _converged = set()  # names of objects showing a refined shape
+_preview_costs = {}  # object name → _PreviewCost, kept from one refinement to the next
 # The main loop's pace: when the timer's next call is due, and its last gaps.
 _next_due = None
 _gaps = collections.deque(maxlen=_RECENT_GAPS)
@@ -123,12 +125,17 @@ def start(obj):
     if binding is None or binding.deformer.stats.result != "interactive":
         return
     now = perf_counter()
+    # An object's previews cost what its scene's drawing does: the last refinement's
+    # measure spaces this one's first preview too.
+    preview_cost = _preview_costs.setdefault(obj.name, _PreviewCost())
+    preview_cost.counting = None
     _running[obj.name] = _Entry(
         binding,
         binding.deformer.refinement(),
         _solved_matrices(obj),
         now + SETTLE_SECONDS,
         now,
+        preview_cost,
     )
     lifecycle.redraw_sidebars()
     if not bpy.app.timers.is_registered(refine_pending):
@@ -261,5 +268,6 @@ def reset():
         bpy.app.timers.unregister(refine_pending)
     _running.clear()
     _converged.clear()
+    _preview_costs.clear()
     _next_due = None
     _gaps.clear()

@@ -169,6 +169,42 @@ def test_previews_take_a_bounded_share_of_the_refinement(bound_strip, interactiv
     assert cost * len(previews) <= refinement.PREVIEW_SHARE * (clock.now - start)
 
 
+def test_a_refinement_spaces_its_first_preview_by_the_last_ones_cost(
+    bound_strip, interactive, clock
+):
+    obj, empty = bound_strip
+    redraws = [0.2] * 6  # what Blender takes after each preview (``test_previews_take…``)
+
+    def refine(start):
+        shown, written_at, pending = [positions(obj)], [], []
+        while refinement.refine_pending() is not None:
+            now = positions(obj)
+            if not np.array_equal(now, shown[-1]):
+                shown.append(now)
+                written_at.append(clock.now - start)
+                pending = list(redraws)
+            bpy.context.view_layer.update()
+            if pending:
+                clock.now += pending.pop(0)
+        return written_at
+
+    drag(empty, 1.0)
+    settle(clock)
+    clock.tick = refinement.SLICE_SECONDS / 4
+    assert len(refine(clock.now)) >= 2
+    clock.tick = 0.0
+    drag(empty, -0.5)
+    # Measured over the last refinement's previews, the cost spaces this one's first.
+    shortest = sum(redraws) / refinement.PREVIEW_SHARE
+    assert refinement._preview_interval(refinement._running[obj.name]) >= shortest
+    start = clock.now
+    settle(clock)
+    clock.tick = refinement.SLICE_SECONDS / 4
+    written_at = refine(start)
+    assert stats(obj).result == "refined"
+    assert all(time >= shortest for time in written_at[:-1])  # the last is the result
+
+
 def test_a_move_interrupts_the_refinement_and_its_result_is_never_written(
     bound_strip, interactive, clock
 ):
