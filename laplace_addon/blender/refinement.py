@@ -31,7 +31,6 @@ Refinements are kept by object name, with the binding they refine; ``reset``
 drops them all (file load, undo, unregister).
 """
 
-import collections
 import dataclasses
 from time import perf_counter
 
@@ -58,13 +57,16 @@ PREVIEW_SECONDS = 0.25
 # preview every 0.25 s the timer ran every 0.26 s, 24 s to "Converged" for 2.3 s
 # of solving.
 PREVIEW_SHARE = 0.2
-# The main loop is back to its pace after a preview once the gap between two of
-# the timer's calls (beyond the wait it asked for) is within this much, or half,
-# of the smallest of the last few before the preview; a preview's cost is
-# counted over at most _PREVIEW_CALLS calls.
+# The main loop's usual gap between two of the timer's calls (beyond the wait it
+# asked for): the smallest since the timer began, and at most _IDLE_GAP, what
+# an idle Blender takes (4.3.2: a timer asking for no wait ran every 5.1 ms).
+# All the gaps before a preview can follow a drag's own redraws, and a preview's
+# cost is counted against the usual gap: too large a one would hide it. The loop
+# is back to its pace once a gap is within _SETTLED_SECONDS, or half, of the
+# usual; a preview's cost is counted over at most _PREVIEW_CALLS calls.
+_IDLE_GAP = 0.005
 _SETTLED_SECONDS = 0.002
 _PREVIEW_CALLS = 32
-_RECENT_GAPS = 8
 REFINING, CONVERGED = "Refining…", "Converged"
 
 
@@ -110,9 +112,10 @@ class _Entry:
 _running = {}  # object name → _Entry
 _converged = set()  # names of objects showing a refined shape
 _preview_costs = {}  # object name → _PreviewCost, kept from one refinement to the next
-# The main loop's pace: when the timer's next call is due, and its last gaps.
+# The main loop's pace: when the timer's next call is due, and the smallest gap
+# between two calls since the timer began.
 _next_due = None
-_gaps = collections.deque(maxlen=_RECENT_GAPS)
+_quickest_gap = None
 
 
 def start(obj):
@@ -170,14 +173,14 @@ def refine_pending():
     converged. Returns the interval to the next call, or None (the timer ends)
     when none is left.
     """
-    global _next_due
+    global _next_due, _quickest_gap
     clock = perf_counter  # the module's, read at each call, so that another can stand in
     begin = clock()
     if _next_due is not None:
         gap = max(begin - _next_due, 0.0)
         for entry in _running.values():
             entry.preview_cost.gap(gap)
-        _gaps.append(gap)
+        _quickest_gap = gap if _quickest_gap is None else min(_quickest_gap, gap)
     for name in sorted(_running):
         entry = _running[name]
         obj = bpy.data.objects.get(name)
@@ -192,7 +195,8 @@ def refine_pending():
                 writing = clock()
                 _write(obj, entry, shape)
                 entry.shown_at = clock()
-                entry.preview_cost.written(entry.shown_at - writing, min(_gaps, default=0.0))
+                usual = _IDLE_GAP if _quickest_gap is None else min(_quickest_gap, _IDLE_GAP)
+                entry.preview_cost.written(entry.shown_at - writing, usual)
         left = SLICE_SECONDS - (clock() - begin)
         if left <= 0:
             continue
@@ -212,7 +216,7 @@ def refine_pending():
                 lifecycle.redraw_sidebars()
     if not _running:
         _next_due = None
-        _gaps.clear()
+        _quickest_gap = None
         lifecycle.redraw_sidebars()
         return None
     returned = clock()
@@ -263,11 +267,11 @@ def _solved_matrices(obj):
 
 def reset():
     """Unregister the timer if it waits; drop every refinement (load, undo, unregister)."""
-    global _next_due
+    global _next_due, _quickest_gap
     if bpy.app.timers.is_registered(refine_pending):
         bpy.app.timers.unregister(refine_pending)
     _running.clear()
     _converged.clear()
     _preview_costs.clear()
     _next_due = None
-    _gaps.clear()
+    _quickest_gap = None

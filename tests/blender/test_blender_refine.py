@@ -139,16 +139,23 @@ def test_the_shape_is_shown_settling_while_it_refines(bound_strip, interactive, 
     assert all(np.abs(preview - refined).max() < farthest for preview in previews)
 
 
-@pytest.mark.parametrize("redraws", [[], [0.5], [0.2] * 6], ids=["free", "one", "several"])
-def test_previews_take_a_bounded_share_of_the_refinement(bound_strip, interactive, clock, redraws):
+@pytest.mark.parametrize(
+    ("redraws", "dragged"),
+    [([], 0), ([0.5], 0), ([0.2] * 6, 0), ([0.2] * 6, 100)],
+    ids=["free", "one", "several", "after-the-drag's"],
+)
+def test_previews_take_a_bounded_share_of_the_refinement(
+    bound_strip, interactive, clock, redraws, dragged
+):
     # After each preview Blender's main loop takes the `redraws` seconds on the
     # clock before the timer's next calls (it evaluates and redraws the written
-    # mesh, a viewport's anti-aliasing several times): a heavy scene, or none.
+    # mesh, a viewport's anti-aliasing several times): a heavy scene, or none;
+    # and 0.2 s before each of the first `dragged` calls, the drag's own redraws.
     obj, empty = bound_strip
     drag(empty, 1.0)
     settle(clock)
     clock.tick = refinement.SLICE_SECONDS / 4
-    shown, written_at, pending = [positions(obj)], [], []
+    shown, written_at, pending = [positions(obj)], [], [0.2] * dragged
     start = clock.now
     while refinement.refine_pending() is not None:
         now = positions(obj)
@@ -162,9 +169,12 @@ def test_previews_take_a_bounded_share_of_the_refinement(bound_strip, interactiv
     assert stats(obj).result == "refined"
     previews = written_at[:-1]  # the last write is the result
     assert len(previews) >= 2
-    # Each preview comes once its interval has passed since the last, at a call.
+    # Each preview comes once its interval has passed since the last, at a call:
+    # its cost counted against an idle Blender's gap at most (all those before
+    # the first preview can be the drag's).
     cost = sum(redraws)
-    shortest = max(refinement.PREVIEW_SECONDS, cost / refinement.PREVIEW_SHARE)
+    counted = cost - len(redraws) * refinement._IDLE_GAP
+    shortest = max(refinement.PREVIEW_SECONDS, counted / refinement.PREVIEW_SHARE)
     assert np.diff(previews).min() >= shortest - refinement.SLICE_SECONDS
     assert cost * len(previews) <= refinement.PREVIEW_SHARE * (clock.now - start)
 
