@@ -396,13 +396,14 @@ def solve_live(obj, depsgraph=None, force=False, warm_start=None, interactive=Fa
     deltas, local_matrices, due = _live_state(obj, depsgraph)
     shown = session.lookup_any(obj)
     # A drag's interactive shape is converged by the next frame change or render.
-    # So is a refined or warm-started one (refinement.py; a script's update): converged,
-    # but from what came before, and a rendered frame must not depend on it.
+    # So is a warm-started one (a script's update): converged, but from what came
+    # before, and a rendered frame must not depend on it. A refined one is kept:
+    # the refinement solved cold (refinement.py), as the frame change would.
     due = due or (
         not interactive
         and shown is not None
         and (
-            shown.deformer.stats.result in ("interactive", "refined")
+            shown.deformer.stats.result == "interactive"
             or (warm_start is False and shown.shown_warm)
         )
     )

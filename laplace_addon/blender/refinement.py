@@ -23,8 +23,9 @@ Any solve of the object (a new move, a frame change, an operator) supersedes
 a running refinement: the scheduler cancels it, and the timer drops one that
 became stale by another path (a deform, a rebind, Reset, Unbind, Edit Mode, an
 Empty moved), so an old refinement's result is never written. A frame change
-solves cold whatever was refined (``lifecycle.solve_live``): a rendered frame
-never depends on the frames before it. Headless Blender never refines: its
+solves cold over an interactive shape (``lifecycle.solve_live``) and keeps a
+refined one, which is its cold solve already: a rendered frame never depends
+on the frames before it. Headless Blender never refines: its
 solves are converged already, and its timers do not run.
 
 Refinements are kept by object name, with the binding they refine; ``reset``
@@ -212,6 +213,8 @@ def refine_pending():
         if finished:
             del _running[name]
             if _write(obj, entry, entry.refinement.positions):
+                # Solved cold: the shape a frame change or a render would solve again.
+                entry.binding.shown_warm = False
                 _converged.add(obj.name)
                 lifecycle.redraw_sidebars()
     if not _running:

@@ -74,8 +74,8 @@ def refine_to_the_end(clock, limit=10_000):
 
 
 def cold_converged(obj):
-    """The shape a frame change gives now: cold and converged."""
-    bpy.context.scene.frame_set(bpy.context.scene.frame_current)
+    """The shape a frame change or a render solves for the pose shown: cold and converged."""
+    lifecycle.solve_live(obj, force=True, warm_start=False)
     assert stats(obj).result == "converged"
     return positions(obj)
 
@@ -104,14 +104,18 @@ def test_a_stopped_drag_is_refined_to_the_converged_shape(bound_strip, interacti
     assert refinement.CONVERGED in labels(draw_panel())
     assert refinement.REFINING not in labels(draw_panel())
     assert obj.laplace_deform.last_iterations == stats(obj).iterations
-    tolerance = obj.laplace_deform.tolerance * lifecycle.current_binding(obj).deformer.diagonal
     # The update the written mesh causes finds nothing moved: nothing is solved or refined.
     bpy.context.view_layer.update()
     assert stats(obj).result == "refined" and refinement.refining_names() == set()
+    # Nor does a frame change: the refinement solved cold, as it would.
+    solves = stats(obj).deform_calls
+    bpy.context.scene.frame_set(bpy.context.scene.frame_current)
+    assert stats(obj).deform_calls == solves and stats(obj).result == "refined"
+    assert refinement.label(obj) == refinement.CONVERGED
+    np.testing.assert_array_equal(positions(obj), refined)
     cold = cold_converged(obj)
-    assert np.abs(refined - cold).max() <= 10 * tolerance
-    assert np.abs(shown - cold).max() > np.abs(refined - cold).max()
-    assert refinement.label(obj) == ""  # the frame's shape is not a refinement's
+    np.testing.assert_array_equal(refined, cold)
+    assert np.abs(shown - cold).max() > 0
 
 
 def test_the_shape_is_shown_settling_while_it_refines(bound_strip, interactive, clock):
@@ -239,8 +243,7 @@ def test_a_move_interrupts_the_refinement_and_its_result_is_never_written(
     refine_to_the_end(clock)
     assert interrupted.positions is None  # never finished, never written
     refined = positions(obj)
-    tolerance = obj.laplace_deform.tolerance * lifecycle.current_binding(obj).deformer.diagonal
-    assert np.abs(refined - cold_converged(obj)).max() <= 10 * tolerance
+    np.testing.assert_array_equal(refined, cold_converged(obj))
 
 
 def test_no_slice_exceeds_its_budget_when_its_pieces_are_alike(
@@ -393,10 +396,9 @@ def test_a_reduced_drag_is_refined_to_the_converged_shape(bound_strip, interacti
     refine_to_the_end(clock)
     refined = positions(obj)
     assert stats(obj).result == "refined" and stats(obj).converged
-    tolerance = obj.laplace_deform.tolerance * lifecycle.current_binding(obj).deformer.diagonal
     cold = cold_converged(obj)
-    assert np.abs(refined - cold).max() <= 10 * tolerance
-    assert np.abs(shown - cold).max() > np.abs(refined - cold).max()
+    np.testing.assert_array_equal(refined, cold)
+    assert np.abs(shown - cold).max() > 0
 
 
 def test_a_defect_in_a_refinement_ends_it_keeps_the_shape_and_says_why(
