@@ -10,9 +10,10 @@ It binds a 20,000-vertex ARAP tube (bottom ring anchored, top ring a handle on a
 drags the Empty in twelve timer steps as a mouse drag would move it, then watches the panel's
 label and the mesh every 0.1 s until the label reads "Converged": it prints one
 ``LAPLACE-CHECK`` line with how many shapes the mesh showed while "Refining…", when the label
-turned, and the refined shape's distance from a cold converged solve of the same pose (a
-frame change), and how long of that the refinement spent solving; it takes screenshots to
-/tmp (``import -window root``) mid-refinement and after, and quits with status 0. It tags
+turned, and the refined shape's distance from a cold converged solve of the same pose (as a
+frame change solves one), and how long of that the refinement spent solving; it takes
+screenshots to /tmp (``import -window root``) mid-refinement and after, and quits with status
+0. It tags
 only the sidebars for redraw, as the panel's label does: a viewport redraw takes ~0.2 s
 under Xvfb's software renderer, so watching with them slowed what it watched. Blender 4.3.2,
 2026-12-22: 25 shapes shown over 18 s, the refined shape 4e-6 of the diagonal from the cold
@@ -97,7 +98,10 @@ class Check:
         binding = session.lookup_any(self.obj)
         self.chosen = binding.deformer.stats.drag_model
         subprocess.run(["import", "-window", "root", "/tmp/laplace-converged.png"])
-        bpy.context.scene.frame_set(bpy.context.scene.frame_current)  # cold, converged
+        # A frame change keeps a refined shape (it is the cold solve already): the
+        # cold converged solve of the same pose, forced, as a frame change solves it.
+        lifecycle = importlib.import_module(MODULE + ".laplace_addon.blender.lifecycle")
+        lifecycle.solve_live(self.obj, force=True, warm_start=False)
         cold = positions(self.obj)
         size = np.linalg.norm(refined.max(axis=0) - refined.min(axis=0))
         previews = len(self.shown) - 1
