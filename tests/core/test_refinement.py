@@ -6,6 +6,7 @@ import pytest
 from laplace_addon.core import LaplacianDeformer, arap_newton, lbfgs, rotations
 from laplace_addon.core import refinement as core_refinement
 from laplace_addon.core.arap_energy import ArapTerms
+from laplace_addon.core.methods import arap as arap_method
 from tests.meshes import diagonal, twisted_targets
 
 TOLERANCE = 1e-5
@@ -253,8 +254,12 @@ def test_every_piece_is_bounded_and_the_pieces_change_no_iterate(
     )
     for name in ("_inverse_rotation_hessians", "_rotation_changes"):
         monkeypatch.setattr(arap_newton, name, logged("cells", getattr(arap_newton, name), columns))
-    for name in ("covariances", "loads"):
+    # And every other pass over the whole mesh: a piece holds one at most.
+    for name in ("covariances", "loads", "right_hand_side", "energy"):
         monkeypatch.setattr(ArapTerms, name, logged("sparse", getattr(ArapTerms, name)))
+    monkeypatch.setattr(
+        arap_method, "rotation_from_vector", logged("sparse", arap_method.rotation_from_vector)
+    )
     for module in (arap_newton, lbfgs):
         monkeypatch.setattr(module, "inner", logged("inner", module.inner))
     factorization = deformer._solver.system.factorization

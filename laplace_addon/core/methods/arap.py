@@ -317,8 +317,10 @@ class ArapSolver:
             rotations = yield from named("harmonic rotations", self._harmonic_rotations(targets))
             loads = terms.loads(rotations)
             yield "loads"
+            extra = self._extra(loads)
+            yield "right-hand side"
             moved = targets - problem.rest[problem.handles]
-            displacement = system.solve(moved, self._extra(loads))
+            displacement = system.solve(moved, extra)
             yield "harmonic guess"
         local_step = self._local_step_pieces(targets, displacement, rotations)
         rotations, energy = yield from named("local step", local_step)
@@ -464,8 +466,9 @@ class ArapSolver:
     def _harmonic_rotations(self, targets):
         """The harmonic initial guess's rotations of the active cells: a generator of pieces.
 
-        It returns them (9, cells) component-major, after two pieces: the groups'
-        rotations, then their interpolation (a back-substitution).
+        It returns them (9, cells) component-major, after three pieces: the groups'
+        rotations, their interpolation (a back-substitution), and the cells' rotations
+        from the interpolated vectors.
 
         Each connected handle group's best rotation (Kabsch: closest rotation to
         Σ (u − ū)(v − v̄)ᵀ) becomes a rotation vector on its vertices; anchors and
@@ -487,7 +490,9 @@ class ArapSolver:
         vectors[problem.handles] = handle_vectors
         vectors[problem.unknown] = self.system.solve(handle_vectors)
         yield "interpolated"
-        return to_components(rotation_from_vector(vectors[self.terms.active]))
+        rotations = to_components(rotation_from_vector(vectors[self.terms.active]))
+        yield "cells"
+        return rotations
 
     def _soft_penalty_energy(self, positions, targets):
         """The penalty in E's units: 2 w² Σ ‖gap‖².
