@@ -42,6 +42,18 @@ def objects():
     return found
 
 
+def find(uid, name):
+    """The object whose ``session_uid`` is `uid`, or None once deleted.
+
+    `name` is where it was last seen: one lookup while it keeps that name, a
+    loop over the file's objects once renamed.
+    """
+    obj = bpy.data.objects.get(name)
+    if obj is not None and obj.session_uid == uid:
+        return obj
+    return next((each for each in bpy.data.objects if each.session_uid == uid), None)
+
+
 def _lookup():
     found = []
     for name, uid in _names.items():

@@ -63,16 +63,17 @@ def update_live_objects(scene, depsgraph, warm_start=None, may_defer=False, inte
 
 def note_geometry_updates(depsgraph):
     """Tell the session which meshes' geometry changed: their topology is checked again."""
-    names = set()
+    uids = set()
     for update in depsgraph.updates:
         if not update.is_updated_geometry:
             continue
-        data = update.id
+        # The evaluated copies the updates name have no session_uid of their own.
+        data = update.id.original
         if isinstance(data, bpy.types.Object):
             data = data.data
         if isinstance(data, bpy.types.Mesh):
-            names.add(data.name)
-    session.geometry_updated(names)
+            uids.add(data.session_uid)
+    session.geometry_updated(uids)
 
 
 @persistent

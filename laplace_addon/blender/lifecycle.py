@@ -108,13 +108,13 @@ def current_topology(obj):
     """
     mesh = obj.data
     counts = mesh_io.element_counts(mesh)
-    signature = session.trusted_topology(mesh.name, counts)
+    signature = session.trusted_topology(mesh, counts)
     if signature is None:
         signature = mesh_io.topology_signature(mesh)
         if signature == stored.rest_topology(obj):
             stored.check_unedited(obj)
             check_membership(obj, mesh_io.read_point_ints(mesh, stored.ROLE_ATTRIBUTE))
-        session.trust_topology(mesh.name, counts, signature)
+        session.trust_topology(mesh, counts, signature)
     return signature
 
 
@@ -227,7 +227,7 @@ def bind(obj, progress=None):
     mirror = find_symmetry(obj, rest, symmetry_of(settings))
     report(0.3)
     topology = mesh_io.topology_signature(obj.data)
-    session.trust_topology(obj.data.name, mesh_io.element_counts(obj.data), topology)
+    session.trust_topology(obj.data, mesh_io.element_counts(obj.data), topology)
     try:
         binding = session.Binding.build(
             rest,
@@ -301,7 +301,7 @@ def rebind_from_file(obj):
     check_membership(obj, saved.roles)
     # read has just verified what current_topology would, so its result is trusted
     # as is: verifying again would hash the faces and sign the positions twice.
-    session.trust_topology(mesh.name, mesh_io.element_counts(mesh), saved.topology)
+    session.trust_topology(mesh, mesh_io.element_counts(mesh), saved.topology)
     if saved.handle_count != len(settings.handles):
         raise DeformError(
             f"'{obj.name}' was bound with {saved.handle_count} handle(s) and now has "

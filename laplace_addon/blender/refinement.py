@@ -28,8 +28,9 @@ refined one, which is its cold solve already: a rendered frame never depends
 on the frames before it. Headless Blender never refines: its
 solves are converged already, and its timers do not run.
 
-Refinements are kept by object name, with the binding they refine; ``reset``
-drops them all (file load, undo, unregister).
+Refinements are kept by object (``session_uid``, as the bindings are: a rename
+in the Outliner keeps them), with the binding they refine; ``reset`` drops them
+all (file load, undo, unregister).
 """
 
 import dataclasses
@@ -38,7 +39,7 @@ from time import perf_counter
 import bpy
 import numpy as np
 
-from . import lifecycle, session, stored
+from . import bound, lifecycle, session, stored
 from .errors import DeformError, unexpected
 from .guard import handlers_paused
 
@@ -102,6 +103,8 @@ class _PreviewCost:
 
 @dataclasses.dataclass
 class _Entry:
+    uid: int  # the object's session_uid
+    name: str  # its name when last seen, to find it by without a search
     binding: session.Binding
     refinement: object  # core.refinement.Refinement
     solved_matrices: list  # the handles' solved poses its interactive shape was for
@@ -110,9 +113,9 @@ class _Entry:
     preview_cost: _PreviewCost
 
 
-_running = {}  # object name → _Entry
-_converged = set()  # names of objects showing a refined shape
-_preview_costs = {}  # object name → _PreviewCost, kept from one refinement to the next
+_running = {}  # object session_uid → _Entry
+_converged = set()  # session_uids of objects showing a refined shape
+_preview_costs = {}  # object session_uid → _PreviewCost, kept from one refinement to the next
 # The main loop's pace: when the timer's next call is due, and the smallest gap
 # between two calls since the timer began.
 _next_due = None
@@ -131,9 +134,11 @@ def start(obj):
     now = perf_counter()
     # An object's previews cost what its scene's drawing does: the last refinement's
     # measure spaces this one's first preview too.
-    preview_cost = _preview_costs.setdefault(obj.name, _PreviewCost())
+    preview_cost = _preview_costs.setdefault(obj.session_uid, _PreviewCost())
     preview_cost.counting = None
-    _running[obj.name] = _Entry(
+    _running[obj.session_uid] = _Entry(
+        obj.session_uid,
+        obj.name,
         binding,
         binding.deformer.refinement(),
         _solved_matrices(obj),
@@ -148,21 +153,21 @@ def start(obj):
 
 def cancel(obj):
     """Stop refining `obj` (its result is never written) and forget that it converged."""
-    if _running.pop(obj.name, None) is not None or obj.name in _converged:
-        _converged.discard(obj.name)
+    if _running.pop(obj.session_uid, None) is not None or obj.session_uid in _converged:
+        _converged.discard(obj.session_uid)
         lifecycle.redraw_sidebars()
 
 
 def label(obj):
     """What the panel says of `obj`'s refinement: ``REFINING``, ``CONVERGED`` or ""."""
-    if obj.name in _running:
+    if obj.session_uid in _running:
         return REFINING
-    return CONVERGED if obj.name in _converged else ""
+    return CONVERGED if obj.session_uid in _converged else ""
 
 
 def refining_names():
     """Names of the objects being refined."""
-    return set(_running)
+    return {obj.name for obj in map(_object, _running.values()) if obj is not None}
 
 
 def refine_pending():
@@ -182,11 +187,10 @@ def refine_pending():
         for entry in _running.values():
             entry.preview_cost.gap(gap)
         _quickest_gap = gap if _quickest_gap is None else min(_quickest_gap, gap)
-    for name in sorted(_running):
-        entry = _running[name]
-        obj = bpy.data.objects.get(name)
+    for uid, entry in sorted(_running.items(), key=lambda item: item[1].name):
+        obj = _object(entry)
         if obj is None or not _still_current(obj, entry):
-            del _running[name]
+            del _running[uid]
             continue
         if entry.not_before > begin or clock() - begin >= SLICE_SECONDS:
             continue
@@ -204,18 +208,18 @@ def refine_pending():
         try:
             finished = entry.refinement.run(left, clock)
         except ValueError:  # stale after all, or overflowed: the interactive shape stays
-            del _running[name]
+            del _running[uid]
             continue
         except Exception as error:  # a defect: this refinement ends, the others go on
-            del _running[name]
+            del _running[uid]
             lifecycle.set_status(obj, str(unexpected(obj, error)))
             continue
         if finished:
-            del _running[name]
+            del _running[uid]
             if _write(obj, entry, entry.refinement.positions):
                 # Solved cold: the shape a frame change or a render would solve again.
                 entry.binding.shown_warm = False
-                _converged.add(obj.name)
+                _converged.add(uid)
                 lifecycle.redraw_sidebars()
     if not _running:
         _next_due = None
@@ -226,6 +230,14 @@ def refine_pending():
     wait = max(min(entry.not_before - returned for entry in _running.values()), 0.0)
     _next_due = returned + wait
     return wait
+
+
+def _object(entry):
+    """The object `entry` refines (renamed or not), or None once deleted."""
+    obj = bound.find(entry.uid, entry.name)
+    if obj is not None:
+        entry.name = obj.name
+    return obj
 
 
 def _preview_interval(entry):

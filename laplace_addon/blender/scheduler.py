@@ -18,8 +18,9 @@ is also how the ``bpy`` module runs, where timers never fire.
 A drag's interactive shape is refined to the converged one once its handles
 stop (``refinement``); any later solve of the object supersedes that.
 
-Pending objects are kept by name, never by reference: references die on undo
-and file load, where the handlers call ``reset``. The timer is registered as
+Pending objects are kept by ``session_uid`` (a rename in between keeps them,
+as it keeps their bindings), never by reference: references die on undo and
+file load, where the handlers call ``reset``. The timer is registered as
 persistent and ``reset`` unregisters it itself: the ``bpy`` 4.2 module crashes
 at exit after Blender has dropped a non-persistent Python timer on file load.
 """
@@ -28,7 +29,7 @@ from time import perf_counter
 
 import bpy
 
-from . import lifecycle, refinement
+from . import bound, lifecycle, refinement
 from .errors import DeformError, unexpected
 from .guard import handlers_paused
 
@@ -43,9 +44,9 @@ FRAME_BUDGET_SECONDS = 1.0 / 60.0
 # one to the next) would otherwise switch a drag between the paths every update.
 RECOVERY_FRACTION = 0.5
 
-_pending = set()  # names of the objects the timer is to solve
-_last_solve_seconds = {}  # name → wall time of its last live solve, matrices to mesh written
-_slow = set()  # names of the objects judged slow after their last live solve
+_pending = {}  # session_uid → name (when marked) of the objects the timer is to solve
+_last_solve_seconds = {}  # session_uid → wall time of its last live solve, matrices to mesh written
+_slow = set()  # session_uids of the objects judged slow after their last live solve
 
 
 def interactive():
@@ -65,8 +66,8 @@ def is_slow(obj):
     of a frame. Unmeasured objects count as fast: their first solve runs at once
     and measures them.
     """
-    limit = FRAME_BUDGET_SECONDS * (RECOVERY_FRACTION if obj.name in _slow else 1.0)
-    return _last_solve_seconds.get(obj.name, 0.0) > limit
+    limit = FRAME_BUDGET_SECONDS * (RECOVERY_FRACTION if obj.session_uid in _slow else 1.0)
+    return _last_solve_seconds.get(obj.session_uid, 0.0) > limit
 
 
 def report_failure(obj, error):
@@ -116,7 +117,7 @@ def update(obj, depsgraph, warm_start=None, may_defer=False, fast_shape=False):
 
 def defer(obj):
     """Mark `obj` for the timer, and register the timer unless it already waits."""
-    _pending.add(obj.name)
+    _pending[obj.session_uid] = obj.name
     if not bpy.app.timers.is_registered(solve_pending):
         bpy.app.timers.register(solve_pending, first_interval=0.0, persistent=True)
 
@@ -124,17 +125,17 @@ def defer(obj):
 def solve_pending():
     """The timer: solve each pending object once, at its Empties' current matrices.
 
-    Objects deleted, renamed or no longer live since they were marked are
-    skipped. Returns None, so the timer runs once: nothing can mark an object
+    Objects deleted or no longer live since they were marked are skipped;
+    renamed ones are solved. Returns None, so the timer runs once: nothing can mark an object
     while it runs (the handlers are paused, and the Empties move only between
     main-loop passes), and the handler registers it again at the next update
     that needs it.
     """
-    names = sorted(_pending)
+    marked = sorted(_pending.items(), key=lambda item: item[1])
     _pending.clear()
     with handlers_paused():
-        for name in names:
-            obj = bpy.data.objects.get(name)
+        for uid, name in marked:
+            obj = bound.find(uid, name)
             if obj is None or not is_live(obj) or waits_in_edit_mode(obj):
                 continue
             try:
@@ -150,30 +151,31 @@ def solve_pending():
 
 def pending_names():
     """Names of the objects waiting for the timer."""
-    return set(_pending)
+    found = (bound.find(uid, name) for uid, name in _pending.items())
+    return {obj.name for obj in found if obj is not None}
 
 
 def _solve_timed(obj, depsgraph, warm_start, fast_shape=False):
     """``lifecycle.solve_live``, measuring the wall time of a solve that happened."""
     start = perf_counter()
     if lifecycle.solve_live(obj, depsgraph, warm_start=warm_start, interactive=fast_shape):
-        _last_solve_seconds[obj.name] = perf_counter() - start
+        _last_solve_seconds[obj.session_uid] = perf_counter() - start
         if is_slow(obj):
-            _slow.add(obj.name)
+            _slow.add(obj.session_uid)
         else:
-            _slow.discard(obj.name)
+            _slow.discard(obj.session_uid)
         # A new shape supersedes any refinement; a drag's is refined once it stops.
         if fast_shape and interactive():
             refinement.start(obj)
         else:
             refinement.cancel(obj)
-    _pending.discard(obj.name)  # solved now, or nothing to solve: the timer need not
+    _pending.pop(obj.session_uid, None)  # solved now, or nothing to solve: the timer need not
 
 
 def reset():
     """Unregister the timer if it waits; forget pending objects and measured solve times.
 
-    On file load, undo and redo (the names may now stand for other data) and
+    On file load, undo and redo (the objects are rebuilt) and
     on add-on unregister.
     """
     if bpy.app.timers.is_registered(solve_pending):

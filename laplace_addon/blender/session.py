@@ -117,29 +117,31 @@ def kept_vertices(constraints, count):
 
 _bindings = {}
 
-# Topology signatures by mesh name, trusted until the depsgraph reports a
+# Topology signatures by mesh (``session_uid``: names repeat across linked
+# libraries, and a rename may give one mesh another's), trusted until the depsgraph reports a
 # geometry update of that mesh: hashing every face corner costs about 10 ms at
 # 100k vertices, which would otherwise be paid on every live update. Positions
 # written from inside the depsgraph handler (a live solve) are reported by no
 # later update, so a drag hashes once; any other geometry change, ours from an
 # operator or anyone else's, makes the next update hash again.
-_trusted_topology = {}  # mesh name → (element counts, signature)
+_trusted_topology = {}  # mesh session_uid → (element counts, signature)
 
 
-def trusted_topology(mesh_name, counts):
-    """The signature last verified for `mesh_name` if no geometry update came since."""
-    entry = _trusted_topology.get(mesh_name)
+def trusted_topology(mesh, counts):
+    """The signature last verified for `mesh` if no geometry update came since."""
+    entry = _trusted_topology.get(mesh.session_uid)
     return entry[1] if entry is not None and entry[0] == counts else None
 
 
-def trust_topology(mesh_name, counts, signature):
-    _trusted_topology[mesh_name] = (counts, signature)
+def trust_topology(mesh, counts, signature):
+    _trusted_topology[mesh.session_uid] = (counts, signature)
 
 
-def geometry_updated(mesh_names):
-    """Meshes whose geometry the depsgraph re-evaluated: their topology is checked again."""
-    for name in mesh_names:
-        _trusted_topology.pop(name, None)
+def geometry_updated(mesh_uids):
+    """Meshes (``session_uid``) whose geometry the depsgraph re-evaluated: their
+    topology is checked again."""
+    for uid in mesh_uids:
+        _trusted_topology.pop(uid, None)
 
 
 def _key(obj):

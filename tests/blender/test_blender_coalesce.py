@@ -97,6 +97,28 @@ def test_slow_updates_coalesce_into_one_solve_at_the_latest_pose(
     assert timer_waits() and deform_calls(obj) == calls + 1
 
 
+def test_an_object_renamed_while_its_solve_waits_is_solved(
+    bound_lse_strip, interactive, monkeypatch
+):
+    obj, empty = bound_lse_strip
+    every_solve_is_slow(monkeypatch)
+    calls = deform_calls(obj)
+    before = positions(obj)
+    drag(empty, empty.location.z)
+    assert timer_waits() and deform_calls(obj) == calls
+    obj.name = "Renamed"  # a script, between the move and the timer
+    assert scheduler.pending_names() == {"Renamed"}
+    # Another object taking the old name is not the one waiting.
+    bpy.ops.mesh.primitive_cube_add()
+    bpy.context.object.name = "Strip"
+
+    scheduler.solve_pending()
+
+    assert deform_calls(obj) == calls + 1
+    assert np.abs(positions(obj) - before).max() > 0.5
+    assert scheduler.pending_names() == set() and obj.laplace_deform.status == ""
+
+
 def test_fast_updates_stay_synchronous(bound_lse_strip, interactive, monkeypatch):
     obj, empty = bound_lse_strip
     every_solve_is_fast(monkeypatch)

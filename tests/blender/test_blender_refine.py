@@ -210,7 +210,7 @@ def test_a_refinement_spaces_its_first_preview_by_the_last_ones_cost(
     drag(empty, -0.5)
     # Measured over the last refinement's previews, the cost spaces this one's first.
     shortest = sum(redraws) / refinement.PREVIEW_SHARE
-    assert refinement._preview_interval(refinement._running[obj.name]) >= shortest
+    assert refinement._preview_interval(refinement._running[obj.session_uid]) >= shortest
     start = clock.now
     settle(clock)
     clock.tick = refinement.SLICE_SECONDS / 4
@@ -227,14 +227,14 @@ def test_a_move_interrupts_the_refinement_and_its_result_is_never_written(
     settle(clock)
     clock.tick = refinement.SLICE_SECONDS / 4  # a slice runs a few pieces
     assert refinement.refine_pending() == 0.0  # not converged yet: called again at once
-    interrupted = refinement._running[obj.name].refinement
+    interrupted = refinement._running[obj.session_uid].refinement
     assert interrupted.pieces > 0 and not interrupted.done
 
     drag(empty, -0.7)  # the handles move again: the interactive path answers
 
     assert stats(obj).result == "interactive"
     answered = positions(obj)
-    assert refinement._running[obj.name].refinement is not interrupted
+    assert refinement._running[obj.session_uid].refinement is not interrupted
     assert interrupted.stale
     assert refinement.refine_pending() > 0  # the new one waits for the handles to settle
     np.testing.assert_array_equal(positions(obj), answered)
@@ -457,3 +457,25 @@ def test_bind_without_the_memory_for_the_reduced_model_drags_with_the_iterations
     drag(empty, 1.0)
     assert stats(obj).result == "interactive"
     assert stats(obj).iterations == arap.INTERACTIVE_ITERATIONS
+
+
+def test_a_renamed_object_is_refined_and_its_note_follows_it(bound_strip, interactive, clock):
+    obj, empty = bound_strip
+    drag(empty, 1.0)
+    shown = positions(obj)
+    settle(clock)
+    clock.tick = refinement.SLICE_SECONDS / 4  # a slice runs a few pieces
+    refinement.refine_pending()  # under way
+    assert stats(obj).result == "interactive"
+    obj.name = "Renamed"  # in the Outliner, while it refines
+    assert refinement.label(obj) == refinement.REFINING
+    refine_to_the_end(clock)
+    assert stats(obj).result == "refined"
+    refined = positions(obj)
+    assert np.abs(refined - shown).max() > 0
+    np.testing.assert_array_equal(refined, cold_converged(obj))
+    assert refinement.label(obj) == refinement.CONVERGED
+    # Another object given the old name is not the refined one.
+    bpy.ops.mesh.primitive_cube_add()
+    bpy.context.object.name = "Strip"
+    assert refinement.label(bpy.context.object) == ""
