@@ -149,6 +149,8 @@ def parse_obj(text, name="<obj>"):
         part = _parse_block(block, first_line, name)
         parts.append(part)
         first_line += part["line_count"]
+    if not parts:  # an empty file
+        raise ObjError(f"{name} has no vertices ('v' lines)")
     vertex_lines = np.concatenate([part["vertex_lines"] for part in parts])
     if len(vertex_lines) == 0:
         raise ObjError(f"{name} has no vertices ('v' lines)")

@@ -64,6 +64,8 @@ def test_fan_triangles_of_mixed_polygons():
     ("text", "message"),
     [
         (b"# nothing\n", "no vertices"),
+        (b"", "no vertices"),
+        (b"\xef\xbb\xbf", "no vertices"),
         (b"v 1 2\nf 1 1 1\n", "line 1: a vertex needs three coordinates"),
         (b"v 1 2 x\n", "not a number"),
         (
