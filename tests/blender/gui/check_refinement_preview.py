@@ -82,7 +82,7 @@ class Check:
             self.shown = [now]
             return 0.1
         if label == self.refinement.REFINING:
-            entry = self.refinement._running.get(self.obj.name)
+            entry = self.refinement._running.get(self.obj.session_uid)
             self.solving = entry.refinement if entry is not None else self.solving
             if not np.array_equal(now, self.shown[-1]):
                 self.shown.append(now)
