@@ -241,8 +241,17 @@ def _rotation_changes(rotations, change, inverse):
     For component-major (9, c) rotations and covariance changes dA, and the
     (6, c) entries of H_i⁻¹ (``_inverse_rotation_hessians``).
     """
-    m = _transposed_product(rotations, change)
-    g0, g1, g2 = m[7] - m[5], m[2] - m[6], m[3] - m[1]
+    # vee(M − Mᵀ) of M = RᵀdA: its six off-diagonal entries only.
+    def entry(row, column):
+        return (
+            rotations[row] * change[column]
+            + rotations[3 + row] * change[3 + column]
+            + rotations[6 + row] * change[6 + column]
+        )
+
+    g0 = entry(2, 1) - entry(1, 2)
+    g1 = entry(0, 2) - entry(2, 0)
+    g2 = entry(1, 0) - entry(0, 1)
     i00, i01, i02, i11, i12, i22 = inverse
     w0 = i00 * g0 + i01 * g1 + i02 * g2
     w1 = i01 * g0 + i11 * g1 + i12 * g2
