@@ -185,11 +185,11 @@ class LAPLACE_PT_arap(_SidebarPanel, bpy.types.Panel):
         drag.active = settings.constraints == "hard"
         # A menu, as Method's: three buttons would cut Reduced short at the default width.
         drag.prop(settings, "drag_model")
-        chosen = _auto_drag_model(context.active_object)
+        chosen = _drag_model_note(context.active_object)
         if chosen:
             note = column.row()
             note.alignment = "RIGHT"
-            note.label(text=f"Auto: {chosen} at this size")
+            note.label(text=chosen)
         # A checkbox across the whole width: its label would not fit beside it.
         # Uniform weights are never negative: shown, but inactive.
         weights_row = layout.row()
@@ -237,13 +237,22 @@ def _draw_handle(layout, context):
     _draw_state(layout, context, obj)
 
 
-def _auto_drag_model(obj):
-    """The label of the drag model "auto" chose for `obj`'s binding, or "" (not bound, not auto)."""
+def _drag_model_note(obj):
+    """What drags run for `obj`'s binding where the setting does not say it, or "".
+
+    The model "auto" chose by the size, or Full where the reduced model found no
+    memory at Bind (chosen by "auto" or named).
+    """
     settings, binding = obj.laplace_deform, session.lookup_any(obj)
-    if settings.drag_model != "auto" or binding is None or not binding.deformer.stats.drag_model:
+    if binding is None or not binding.deformer.stats.drag_model:
         return ""
+    stats = binding.deformer.stats
     items = settings.bl_rna.properties["drag_model"].enum_items
-    return items[binding.deformer.stats.drag_model].name
+    if stats.subspace_out_of_memory:
+        return f"{items['iterations'].name}: no memory for {items['subspace'].name}"
+    if settings.drag_model != "auto":
+        return ""
+    return f"Auto: {items[stats.drag_model].name} at this size"
 
 
 def _draw_state(layout, context, obj):

@@ -241,17 +241,10 @@ def _rotation_changes(rotations, change, inverse):
     For component-major (9, c) rotations and covariance changes dA, and the
     (6, c) entries of H_i⁻¹ (``_inverse_rotation_hessians``).
     """
-    # vee(M − Mᵀ) of M = RᵀdA: its six off-diagonal entries only.
-    def entry(row, column):
-        return (
-            rotations[row] * change[column]
-            + rotations[3 + row] * change[3 + column]
-            + rotations[6 + row] * change[6 + column]
-        )
-
-    g0 = entry(2, 1) - entry(1, 2)
-    g1 = entry(0, 2) - entry(2, 0)
-    g2 = entry(1, 0) - entry(0, 1)
+    # vee(M − Mᵀ) of M = RᵀdA: from its six off-diagonal entries only.
+    g0 = _transposed_entry(rotations, change, 2, 1) - _transposed_entry(rotations, change, 1, 2)
+    g1 = _transposed_entry(rotations, change, 0, 2) - _transposed_entry(rotations, change, 2, 0)
+    g2 = _transposed_entry(rotations, change, 1, 0) - _transposed_entry(rotations, change, 0, 1)
     i00, i01, i02, i11, i12, i22 = inverse
     w0 = i00 * g0 + i01 * g1 + i02 * g2
     w1 = i01 * g0 + i11 * g1 + i12 * g2
@@ -268,6 +261,11 @@ def _transposed_product(r, a):
                 r[row] * a[column] + r[3 + row] * a[3 + column] + r[6 + row] * a[6 + column]
             )
     return out
+
+
+def _transposed_entry(r, a, row, column):
+    """Entry (row, column) of Rᵀ A for component-major (9, c) R and A: (c,)."""
+    return r[row] * a[column] + r[3 + row] * a[3 + column] + r[6 + row] * a[6 + column]
 
 
 def _times_cross(r, w0, w1, w2):

@@ -83,7 +83,9 @@ class DeformerStats:
     deforms run, "iterations" or "subspace" ("auto" resolved; "" for the other
     methods); with "subspace" an interactive deform's ``iterations`` and
     ``energy_history`` are the reduced model's (arap_subspace.py), whose size
-    ``subspace_controls`` and ``subspace_clusters`` give (0 without it).
+    ``subspace_controls`` and ``subspace_clusters`` give (0 without it);
+    ``subspace_out_of_memory`` is True when "subspace" was chosen but the
+    model found no room at ``prepare_drag`` (drags then run "iterations").
     """
 
     method: str
@@ -118,6 +120,7 @@ class DeformerStats:
     drag_model: str = ""
     subspace_controls: int = 0
     subspace_clusters: int = 0
+    subspace_out_of_memory: bool = False
 
     def as_dict(self):
         return dataclasses.asdict(self)

@@ -192,6 +192,7 @@ class ArapSolver:
             # No room for the model beside the bind: drags run the full iterations,
             # which need none, instead of failing the same way at every frame.
             self.stats.drag_model = "iterations"
+            self.stats.subspace_out_of_memory = True
             raise
         self.stats.subspace_controls = self.subspace.control_count
         self.stats.subspace_clusters = self.subspace.cluster_count
