@@ -18,7 +18,7 @@ from laplace_addon.blender import lifecycle, mesh_io, refinement, scheduler
 from laplace_addon.core.methods import arap
 from laplace_addon.core.refinement import EXPECTED_MARGIN, Refinement
 
-from .test_blender_panel import draw_panel, labels
+from .test_blender_panel import draw_arap_panel, draw_panel, labels
 
 
 class FakeClock:
@@ -454,9 +454,14 @@ def test_bind_without_the_memory_for_the_reduced_model_drags_with_the_iterations
         in capfd.readouterr().out
     )
     assert stats(obj).drag_model == "iterations"
+    # The ARAP panel says why, where it would say "Auto: Reduced at this size".
+    assert "Full: no memory for Reduced" in draw_arap_panel()
     drag(empty, 1.0)
     assert stats(obj).result == "interactive"
     assert stats(obj).iterations == arap.INTERACTIVE_ITERATIONS
+    obj.laplace_deform.drag_model = "subspace"  # named, and short of memory the same
+    assert bpy.ops.laplace.bind() == {"FINISHED"}
+    assert "Full: no memory for Reduced" in draw_arap_panel()
 
 
 def test_a_renamed_object_is_refined_and_its_note_follows_it(bound_strip, interactive, clock):
