@@ -17,7 +17,9 @@ def check_writable(obj):
     if obj is None:
         raise DeformError("no object given: select a mesh object")
     if obj.type != "MESH":
-        raise DeformError(f"'{obj.name}' is a {obj.type.lower()}, not a mesh")
+        kind = obj.bl_rna.properties["type"].enum_items[obj.type].name  # "Empty", "Text", …
+        article = "an" if kind[0] in "AEIOU" else "a"
+        raise DeformError(f"'{obj.name}' is {article} {kind} object, not a mesh")
     if obj.mode == "EDIT":
         raise DeformError(
             f"'{obj.name}' is in Edit Mode, where Blender discards written positions on "

@@ -333,6 +333,19 @@ def test_deform_object_bad_input_raises_and_writes_nothing(strip, handles, optio
     assert ".laplace_rest" not in obj.data.attributes
 
 
+@pytest.mark.parametrize(
+    ("add", "message"),
+    [
+        (bpy.ops.object.empty_add, "is an Empty object, not a mesh"),
+        (bpy.ops.object.text_add, "is a Text object, not a mesh"),
+    ],
+)
+def test_an_object_that_is_not_a_mesh_is_named_as_blender_names_it(addon, add, message):
+    add()
+    with pytest.raises(ValueError, match=f"'{bpy.context.object.name}' {message}"):
+        laplace_addon.deform_object(bpy.context.object, "fixed", {"tip": Matrix()})
+
+
 def test_zero_scale_mesh_object_is_refused(strip):
     obj, _ = strip
     before = positions(obj)
