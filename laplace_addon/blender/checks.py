@@ -17,9 +17,7 @@ def check_writable(obj):
     if obj is None:
         raise DeformError("no object given: select a mesh object")
     if obj.type != "MESH":
-        kind = obj.bl_rna.properties["type"].enum_items[obj.type].name  # "Empty", "Text", …
-        article = "an" if kind[0] in "AEIOU" else "a"
-        raise DeformError(f"'{obj.name}' is {article} {kind} object, not a mesh")
+        raise DeformError(f"'{obj.name}' is {mesh_io.object_kind(obj)}, not a mesh")
     if obj.mode == "EDIT":
         raise DeformError(
             f"'{obj.name}' is in Edit Mode, where Blender discards written positions on "

@@ -181,6 +181,12 @@ def vertex_group_weights(obj, name):
     return vertex_groups_weights(obj, [name])[0]
 
 
+def object_kind(obj):
+    """`obj`'s type as Blender names it, with its article: "an Empty object", "a Text object"."""
+    kind = obj.bl_rna.properties["type"].enum_items[obj.type].name
+    return f"{'an' if kind[0] in 'AEIOU' else 'a'} {kind} object"
+
+
 def vertex_group_indices(obj, name):
     """The sorted int64 indices of the vertices in group `name` with weight > 0."""
     return np.flatnonzero(vertex_group_weights(obj, name) > 0).astype(np.int64)
@@ -210,7 +216,7 @@ def vertex_groups_weights(obj, names):
     TypeError when `obj` is not a mesh object; KeyError when a group is missing.
     """
     if obj.type != "MESH":
-        raise TypeError(f"object {obj.name!r} is a {obj.type}, not a mesh")
+        raise TypeError(f"object {obj.name!r} is {object_kind(obj)}, not a mesh")
     for name in names:
         if name not in obj.vertex_groups:
             raise KeyError(f"object {obj.name!r} has no vertex group {name!r}")

@@ -72,6 +72,12 @@ def test_missing_vertex_group_raises_key_error_naming_it(grid):
         mesh_io.vertex_group_indices(grid, "missing")
 
 
+def test_groups_of_an_object_that_is_not_a_mesh_raise_type_error_naming_its_kind(empty_scene):
+    bpy.ops.object.empty_add()
+    with pytest.raises(TypeError, match="is an Empty object, not a mesh"):
+        mesh_io.vertex_group_indices(bpy.context.object, "fixed")
+
+
 # Names that are also attributes of the grid: built-in ones, its UV map, a face flag.
 ATTRIBUTE_NAMES = ["position", "UVMap", "sharp_face", ".corner_vert"]
 
