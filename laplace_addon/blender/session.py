@@ -118,8 +118,8 @@ def kept_vertices(constraints, count):
 _bindings = {}
 
 # Topology signatures by mesh (``session_uid``: names repeat across linked
-# libraries, and a rename may give one mesh another's), trusted until the depsgraph reports a
-# geometry update of that mesh: hashing every face corner costs about 10 ms at
+# libraries), trusted until the depsgraph reports a geometry update of that
+# mesh (a rename is one): hashing every face corner costs about 10 ms at
 # 100k vertices, which would otherwise be paid on every live update. Positions
 # written from inside the depsgraph handler (a live solve) are reported by no
 # later update, so a drag hashes once; any other geometry change, ours from an
