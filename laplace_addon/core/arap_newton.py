@@ -39,8 +39,10 @@ direction (backtracking [Nocedal and Yuan 1998]), so E never increases and a
 step's CG work is not lost to one poor prediction.
 
 Stopping rule: the largest vertex move of an iteration, relative to the rest
-bounding box's diagonal, at or below ``step_tolerance``; ``max_iterations``
-caps the Newton iterations.
+bounding box's diagonal, at or below ``step_tolerance``, in a step whose inner
+solve cut the residual by _VERIFIED_FORCING: a step solved only to _FORCING can
+be short because CG has not yet reached a slow mode, so such a step is first
+solved again that tightly; ``max_iterations`` caps the Newton iterations.
 
 Inputs: ``ArapTerms`` (arap_energy.py), the factored ``ReducedSystem``
 (systems.py), the unknowns' (u, 3) displacement and (9, cells) rotations to
@@ -107,6 +109,19 @@ _MAX_CG_ITERATIONS = 100
 # (η = 0.5: tube-100k 20.5 s but 9.9e-5 from the reference; its loose steps
 # meet the step tolerance before the slow modes have.)
 _FORCING = 0.3
+# The relative residual of the inner solve that decides convergence (the
+# stopping rule above), and its cap of CG iterations. With _FORCING alone a step
+# can be short while a slow mode is still untouched: cold solves stopped at a
+# step rule of 1e-4 0.74% of the diagonal from the minimum (the Botsch–Sorkine
+# plane, 11 Newton iterations), 0.09% (the dinosaur, its top turned 45°) and
+# 0.05% (the koala). Verified at 0.1 the same rule lands within 1e-5 on every
+# case measured, at about the CG iterations the unverified rule needed at 1e-5
+# (cold solves of bench/interactive_shape.py's poses and bench/meshes.scan's
+# turned tops: the plane 415 against 352, the dinosaur 125 against 128, the koala
+# 137 against 133, the bar 28 against 28, tube-50k 170 against 171); verified at
+# 0.01 the last solve alone took 70–100 iterations.
+_VERIFIED_FORCING = 0.1
+_VERIFIED_CG_CAP = 3  # times an inner solve's cap
 # Curvature pairs of one CG run kept to precondition the next. More buy no
 # fewer CG iterations (tube-20k, tube-100k, the armadillo: 113, 334 and 147
 # with 10 pairs against 113, 336 and 144 with 40), and each costs the
@@ -407,6 +422,7 @@ def converging(
     last_step, converged = np.inf, False
     gradient = None
     preconditioner = lbfgs.Lbfgs(0, precondition).product_pieces
+    verifying = False  # the next inner solve is to _VERIFIED_FORCING
     while iterations < max_iterations:
         if gradient is None:
             gradient = yield from named("gradient", gradient_at(displacement, rotations))
@@ -423,13 +439,14 @@ def converging(
             preconditioned = yield from named("preconditioner", preconditioner(gradient))
             radius = _FIRST_RADIUS * np.sqrt(inner(gradient, preconditioned))
         pairs = []
+        verified = verifying
         cg = steihaug_cg_pieces(
             hessian.apply_pieces,
             preconditioner,
             gradient,
             radius,
-            _FORCING,
-            max_cg_iterations,
+            _VERIFIED_FORCING if verified else _FORCING,
+            _VERIFIED_CG_CAP * max_cg_iterations if verified else max_cg_iterations,
             pairs,
         )
         step, predicted, interior, taken, step_norm = yield from cg
@@ -454,9 +471,10 @@ def converging(
             # Rejected. The energy is smooth: a step this short that its quadratic
             # model predicts this badly meets rounding, not curvature.
             negligible = step_norm <= _ROUNDING * (np.sqrt(inner(displacement, displacement)) + 1)
-            if negligible or largest_move <= step_tolerance:
+            if negligible or (verified and largest_move <= step_tolerance):
                 last_step, converged = largest_move, True
                 break
+            verifying = largest_move <= step_tolerance
             shortened, share = False, 1.0
             if predicted < 0:
                 start = (displacement, rotations, energy)
@@ -484,8 +502,12 @@ def converging(
             accepted(displacement, energy)
         gradient = None
         if interior and last_step <= step_tolerance:
-            converged = True
-            break
+            if verified:
+                converged = True
+                break
+            verifying = True
+        else:
+            verifying = False
     return NewtonResult(
         displacement,
         rotations,

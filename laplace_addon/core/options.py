@@ -59,7 +59,7 @@ class DeformOptions:
         200, "arap: most Newton iterations of a converged deform (a cap: the tolerance decides)"
     )
     tolerance: float = _option(
-        1e-5,
+        1e-4,
         "arap: converged once no vertex moves by more than this fraction of the bounding-box "
         "diagonal in an iteration (0: run to the cap)",
     )

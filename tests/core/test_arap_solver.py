@@ -135,13 +135,13 @@ def test_arap_converged_default_matches_a_long_reference(monkeypatch):
 
 
 @pytest.mark.slow
-def test_arap_default_tolerance_is_converged_where_a_loose_one_stops_early():
-    # The Botsch–Sorkine plane, its handle raised: a case where the step rule at
-    # 1e-4 stops while a slow mode is still untouched (11 Newton iterations,
-    # 0.74% of the diagonal away), so the default's margin is tested where it
-    # matters. The reference runs Newton to a step of 1e-8 (within 1e-11 of one
-    # run to rounding); the issue's target is 0.1% of the diagonal, and the
-    # default lands within 4e-6.
+def test_arap_stopping_rule_verifies_a_short_step_before_it_stops():
+    # The Botsch–Sorkine plane, its handle raised: a step solved only to the
+    # inner solves' forcing term is short here while a slow mode is still
+    # untouched, and the default rule (1e-4) on such steps stopped after 11
+    # Newton iterations 0.74% of the diagonal from the minimum. Verified, it
+    # lands within 4e-6. The reference runs Newton to a step of 1e-8 (within
+    # 1e-11 of one run to rounding); the issue's target is 0.1% of the diagonal.
     vertices, faces, labels, matrix = read_botsch_case("plane")
     anchors, handles = np.flatnonzero(labels == 0), np.flatnonzero(labels == 2)
     targets = vertices[handles] @ matrix[:3, :3].T + matrix[:3, 3]
@@ -156,9 +156,7 @@ def test_arap_default_tolerance_is_converged_where_a_loose_one_stops_early():
     assert stats.converged and stats.result == "converged"
     size = diagonal(vertices)
     assert np.linalg.norm(default - reference, axis=1).max() <= 1e-4 * size
-    loose, loose_stats = converged(tolerance=1e-4)
-    assert loose_stats.converged
-    assert np.linalg.norm(loose - reference, axis=1).max() > 1e-3 * size
+    assert stats.iterations > 11  # where the unverified rule stopped
 
 
 def test_arap_without_warm_start_is_reproducible(small_tube):

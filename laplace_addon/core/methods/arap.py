@@ -9,12 +9,13 @@ unknowns two ways:
   iterations while each still lowers the energy by a thousandth of it, then
   trust-region Newton–CG on E(V′) (arap_newton.py) until no vertex moves by
   more than ``options.tolerance`` of the bounding-box diagonal in an
-  iteration, ``options.max_iterations`` Newton iterations at most. Its steps
-  shrink by about the inner solves' forcing term each (arap_newton.py), so
-  that rule lands within ~1e-5 of the diagonal of the minimum (measured: 2.5e-6
-  to 1e-5 on the tubes and the armadillo), where a step rule on local/global
-  iterations would stop far from it (they crawl along the slow modes: a step
-  of 1e-5 there leaves errors of 1e-2);
+  iteration whose inner solve was tight (arap_newton.py: its stopping rule),
+  ``options.max_iterations`` Newton iterations at most. Its steps shrink by
+  about the inner solves' forcing term each, so that rule lands within ~1e-5
+  of the diagonal of the minimum at the default 1e-4 (measured: 6e-7 to 9e-6
+  on the tubes, the Botsch–Sorkine cases but the bar and seven scans), where
+  a step rule on local/global iterations would stop far from it (they crawl
+  along the slow modes: a step of 1e-5 there leaves errors of 1e-2);
 - interactive (``interactive=True``), as ``drag_model`` says ("auto": the
   second from SUBSPACE_FROM unknowns): INTERACTIVE_ITERATIONS local/global
   iterations accelerated by L-BFGS with the factor as its initial inverse
