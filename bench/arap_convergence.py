@@ -54,14 +54,15 @@ def cases(names):
 class Runner:
     """One bound deformer and the schemes run on its solver, in its frame."""
 
-    def __init__(self, case, tolerance=1e-5):
+    def __init__(self, case):
         self.case = case
+        # The deformer's own options are the product's defaults (converged_solve
+        # measures the default rule); the schemes pass their tolerances.
         self.deformer = LaplacianDeformer(
             case.vertices,
             case.triangles,
             case.fixed,
             case.handle,
-            tolerance=tolerance,
             drag_model="iterations",  # the converged solve only: no reduced model to build
         )
         self.solver = self.deformer._solver
