@@ -114,8 +114,9 @@ _FORCING = 0.3
 # can be short while a slow mode is still untouched: cold solves stopped at a
 # step rule of 1e-4 0.74% of the diagonal from the minimum (the Botsch–Sorkine
 # plane, 11 Newton iterations), 0.09% (the dinosaur, its top turned 45°) and
-# 0.05% (the koala). Verified at 0.1 the same rule lands within 1e-5 on every
-# case measured, at about the CG iterations the unverified rule needed at 1e-5
+# 0.05% (the koala). Verified at 0.1 the same rule lands within 1e-5 of a solve
+# to 1e-8 on every case measured but the bar (whose flat twist both rules leave
+# 3e-4 away), at about the CG iterations the unverified rule needed at 1e-5
 # (cold solves of bench/interactive_shape.py's poses and bench/meshes.scan's
 # turned tops: the plane 415 against 352, the dinosaur 125 against 128, the koala
 # 137 against 133, the bar 28 against 28, tube-50k 170 against 171); verified at
