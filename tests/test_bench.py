@@ -307,7 +307,7 @@ def test_refinement_rows_follow_a_drag_to_its_converged_shape(run):
         assert row["steps"] == refinement.DRAG_STEPS
         # The shown shape reaches the result at the latest when the result is written.
         assert 0.0 < row["shown_close_s"] <= row["refine_s"]
-        assert row["distance_from_cold"] <= 10 * 1e-5  # both converged to the tolerance
+        assert row["distance_from_cold"] <= 10 * 1e-5  # the refinement is the cold solve
     by_name = {t["target"]: t for t in result["targets"]}
     shown = by_name[
         f"ARAP refinement after a drag: shown within 0.1% of it ≤ {report.REFINEMENT_LIMIT_S:g} s"

@@ -475,6 +475,8 @@ def converging(
             if negligible or (verified and largest_move <= step_tolerance):
                 last_step, converged = largest_move, True
                 break
+            # Retried at a smaller radius: verified if this short. A step kept
+            # shorter instead is a boundary step, which verifies nothing (below).
             verifying = largest_move <= step_tolerance
             shortened, share = False, 1.0
             if predicted < 0:
