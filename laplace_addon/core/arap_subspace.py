@@ -45,6 +45,7 @@ takes the (h, 3) targets and returns the (u, 3) displacement and the clusters'
 (9, clusters) rotations, which ``cell_rotations`` spreads over the cells.
 """
 
+import functools
 import os
 from concurrent.futures import ThreadPoolExecutor
 
@@ -72,6 +73,11 @@ _NEGLIGIBLE = 1e-3
 # The blend runs in single precision while its expected rounding is below this
 # share of the rest shape's diagonal.
 _SINGLE_ROUNDING = 1e-5
+# The blend's rows per block, so that its (rows, 12) products stay in cache, and
+# the blocks from which a worker thread takes half of them: below, a frame's
+# blend lasts a few ms and waking the worker costs what it saves (``_blend``).
+_BLEND_ROWS = 32_768
+_THREADED_BLOCKS = 6
 # A drag's L-BFGS keeps this many pairs.
 _MEMORY = 8
 # The bind's independent sparse products run on at most this many threads.
@@ -238,19 +244,10 @@ class ArapSubspace:
         self._unknown_rest = rest[unknown]
         self._blend_points = np.hstack([self._unknown_rest / spacing, np.ones((len(unknown), 1))])
         self._control_points = rest[control_vertices] / spacing
-        # W by columns: scipy's product then adds each control's map into the rows
-        # it reaches, in 0.8 of the time of the row-by-row product. In single
-        # precision too, where its rounding allows (``_blend``): it reads half the
-        # memory, which is what bounds it. The two share W's indices.
-        self._blend_weights = weights.tocsc()
-        self._blend_weights_single = sp.csc_matrix(
-            (
-                self._blend_weights.data.astype(np.float32),
-                self._blend_weights.indices,
-                self._blend_weights.indptr,
-            ),
-            shape=weights.shape,
-        )
+        # W by rows, in blocks of _BLEND_ROWS (``_blend``), in double and in single
+        # precision (where its rounding allows: it reads half the memory, which
+        # is what bounds it); the two share W's indices.
+        self._blend_blocks = _row_blocks(weights, _BLEND_ROWS)
         self._blend_points_single = self._blend_points.astype(np.float32)
         # The single blend's expected rounding (``_blend``): √(terms a row sums) ε₃₂
         # over the rest shape's diagonal, and the largest ‖p/ρ‖₁ a linear part meets.
@@ -417,7 +414,11 @@ class ArapSubspace:
             rotations = np.repeat(np.eye(3).reshape(9, 1), len(terms.active), axis=1)
         state = _Drag()
         state.targets = targets.copy()
-        state.offset = positions[self.unknown] - self._unknown_rest  # the base's displacement
+        # The base's displacement: `offset` plus the harmonic responses to the
+        # handle groups' affine motion since the start, `fitted` (4g, 3), which
+        # the blend adds (``_follow``).
+        state.offset = positions[self.unknown] - self._unknown_rest
+        state.fitted = np.zeros((4 * self.group_count, 3))
         lengths_base = self._lengths @ positions
         state.covariances = self.covariance_operator @ positions
         state.linear = self._basis_transpose_times(lengths_base)
@@ -454,7 +455,7 @@ class ArapSubspace:
         self._follow(targets)
         coefficients, rotations, history = self._iterate(state, iterations, stall)
         state.coefficients, state.rotations, state.history = coefficients, rotations, history
-        return self._blend(coefficients, state.offset), rotations
+        return self._blend(coefficients, state.offset, state.fitted), rotations
 
     def _local_step(self, state, coefficients, gram_coefficients, rotations):
         """The rotations at `coefficients` q (one Newton step from `rotations`) and E(q, R)."""
@@ -527,8 +528,10 @@ class ArapSubspace:
         state.gram_coefficients = gram_coefficients
         return coefficients, rotations, history
 
-    def _blend(self, coefficients, offset):
-        """`offset` + Ũ q, (u, 3) float64: (p/ρ, 1) times W [A_c; t_c − A_cᵀ p_c/ρ].
+    def _blend(self, coefficients, offset, fitted=None):
+        """`offset` + Ũ q, (u, 3) float64: (p/ρ, 1) times W [A_c; t_c − A_cᵀ p_c/ρ];
+        plus the handles' harmonic responses to their groups' affine maps `fitted`
+        (4g, 3), if given.
 
         Column 4c + k of Ũ is w_c x̂_c,k with x̂_c = ((p − p_c)/ρ, 1), so with A_c the
         first three rows of the control's 4 × 3 map q_c and t_c its last,
@@ -536,19 +539,51 @@ class ArapSubspace:
         has a quarter of Ũ's entries. Each map is laid out transposed (3 × 4), so
         that the contraction with (p/ρ, 1) runs along contiguous rows of four.
 
-        In single precision (``_blends_single``) where its rounding allows: it
-        reads half the memory, which is what bounds it.
+        A block of W's rows at a time, so that each block's (rows, 12) products
+        are contracted and summed while in cache; from _THREADED_BLOCKS blocks on
+        a worker thread takes half of them (scipy's products and numpy's loops
+        release the GIL). Measured in whole frames (tubes bent in a drag, 2
+        shared cores, both kinds in one process, medians): at 1M vertices, where
+        the (u, 12) products no longer fit in cache, 75 ms a frame in blocks and
+        59 ms with the worker, against 236 ms for one whole-mesh product by
+        columns (69 against 82 ms in two runs of their own); within the noise
+        (±1 ms) at 50k and 100k, where the worker's wake cost 0.5–1 ms.
+        The responses are added here rather than into `offset` at each move:
+        a pass over the mesh fewer. In single precision (``_blends_single``)
+        where its rounding allows: it reads half the memory, which is what
+        bounds it.
         """
         maps = self._control_maps(coefficients)
         single = self._blends_single(maps)
         transposed = maps.transpose(0, 2, 1).reshape(-1, 12)
+        points = self._blend_points
         if single:
-            weights, points = self._blend_weights_single, self._blend_points_single
-            transposed = transposed.astype(np.float32)
+            transposed, points = transposed.astype(np.float32), self._blend_points_single
+        blended = np.empty_like(offset)
+        # numpy's floating-point error handling is per thread: the worker takes
+        # the caller's, so that an overflow raises there too (deformer.py).
+        errors = np.geterr()
+
+        def blend_blocks(blocks):
+            with np.errstate(**errors):
+                for rows, weights_double, weights_single in blocks:
+                    weights = weights_single if single else weights_double
+                    block = (weights @ transposed).reshape(-1, 3, 4)
+                    moved = np.einsum("uk,uak->ua", points[rows], block)
+                    np.add(offset[rows], moved, out=blended[rows])
+                    if fitted is not None:
+                        blended[rows] += self.responses[rows] @ fitted
+
+        blocks = self._blend_blocks
+        worker = _frame_worker() if len(blocks) >= _THREADED_BLOCKS else None
+        if worker is None:
+            blend_blocks(blocks)
         else:
-            weights, points = self._blend_weights, self._blend_points
-        blended = (weights @ transposed).reshape(-1, 3, 4)
-        return np.add(offset, np.einsum("uk,uak->ua", points, blended))
+            half = len(blocks) // 2
+            other = worker.submit(blend_blocks, blocks[:half])
+            blend_blocks(blocks[half:])
+            other.result()
+        return blended
 
     def _control_maps(self, coefficients):
         """(m, 4, 3): each control's linear part A_c and its t_c − A_cᵀ p_c/ρ."""
@@ -583,7 +618,8 @@ class ArapSubspace:
         fitted = self._fit @ moved
         residual = moved - self.motion_basis @ fitted
         if np.abs(residual).max() <= _AFFINE_RESIDUAL * max(np.abs(moved).max(), 1.0):
-            state.offset += self.responses @ fitted
+            # The responses' field is the blend's to add (a pass over the mesh fewer).
+            state.fitted += fitted
             state.covariances += self.covariance_motion @ fitted
             state.linear += self.gram_motion @ fitted
             state.quadratic += 2.0 * np.einsum("ka,ka->", fitted, state.motion_linear) + np.einsum(
@@ -608,7 +644,7 @@ class ArapSubspace:
     def _positions(self, state):
         positions = self.rest.copy()
         positions[self.handles] = state.targets
-        positions[self.unknown] = self._unknown_rest + state.offset
+        positions[self.unknown] = self._unknown_rest + state.offset + self.responses @ state.fitted
         return positions
 
 
@@ -628,6 +664,30 @@ def _in_parallel(function, arguments):
         return [function(argument) for argument in arguments]
     with ThreadPoolExecutor(max_workers=threads) as executor:
         return list(executor.map(function, arguments))
+
+
+def _row_blocks(weights, rows_per_block):
+    """[(rows, W_rows, W_rows in float32)] for blocks of `rows_per_block` rows of CSR `weights`."""
+    blocks = []
+    for first in range(0, max(weights.shape[0], 1), rows_per_block):
+        rows = slice(first, min(first + rows_per_block, weights.shape[0]))
+        double = weights[rows]
+        single = sp.csr_matrix(
+            (double.data.astype(np.float32), double.indices, double.indptr), shape=double.shape
+        )
+        blocks.append((rows, double, single))
+    return blocks
+
+
+@functools.cache
+def _frame_worker():
+    """One worker thread for a frame's blend, kept for the session; None on a single core.
+
+    Started once: a thread started per frame costs what the split saves.
+    """
+    if (os.cpu_count() or 1) < 2:
+        return None
+    return ThreadPoolExecutor(max_workers=1, thread_name_prefix="laplace-blend")
 
 
 def _columnwise(block_diagonal, values):

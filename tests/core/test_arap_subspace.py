@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from laplace_addon.core import LaplacianDeformer
+from laplace_addon.core import LaplacianDeformer, arap_subspace
 from laplace_addon.core.arap_subspace import ArapSubspace, _columnwise
 from laplace_addon.core.methods import arap
 from tests.meshes import diagonal, tube, twisted_targets
@@ -44,7 +44,7 @@ def full_model(deformer):
 
 def formed_basis(model):
     """Ũ (n, 4m) entry by entry from its definition, which the model never forms."""
-    weights = model._blend_weights.tocoo()  # (u, m), double
+    weights = sp.vstack([double for _, double, _ in model._blend_blocks]).tocoo()  # (u, m)
     local = model._blend_points[weights.row, :3] - model._control_points[weights.col]
     values = np.hstack([local, np.ones((weights.nnz, 1))]) * weights.data[:, None]
     return sp.csr_matrix(
@@ -59,7 +59,10 @@ def formed_basis(model):
     )
 
 
-def test_products_with_the_basis_are_those_of_the_basis_formed():
+@pytest.mark.parametrize("rows_per_block", [arap_subspace._BLEND_ROWS, 97])
+def test_products_with_the_basis_are_those_of_the_basis_formed(rows_per_block, monkeypatch):
+    # 97 rows a block: the blend in many blocks, shared with the worker thread.
+    monkeypatch.setattr(arap_subspace, "_BLEND_ROWS", rows_per_block)
     vertices, faces, index = tube(rings=40, segments=24, height=5.0)
     deformer = LaplacianDeformer(
         vertices, faces, index[0], index[-1], method="arap", drag_model="subspace"
@@ -68,6 +71,10 @@ def test_products_with_the_basis_are_those_of_the_basis_formed():
         deformer.deform(targets, interactive=True)
     model = deformer._solver.subspace
     assert model.control_count == 128
+    blocks = model._blend_blocks
+    assert len(blocks) == -(-len(model.unknown) // rows_per_block)
+    assert rows_per_block > len(model.unknown) or len(blocks) >= arap_subspace._THREADED_BLOCKS
+    assert [rows.start for rows, _, _ in blocks[1:]] == [rows.stop for rows, _, _ in blocks[:-1]]
     basis = formed_basis(model)
 
     def assert_close(computed, expected, share=1e-12):
@@ -97,6 +104,14 @@ def test_products_with_the_basis_are_those_of_the_basis_formed():
     large = 1e6 * coefficients
     assert not model._blends_single(model._control_maps(large))
     assert_close(model._blend(large, offset), (basis @ large)[model.unknown] + offset)
+    # An overflow raises under the caller's error state, in the worker's blocks too
+    # (it takes the first half of them): the deformer turns it into a clear error.
+    translations = np.zeros_like(coefficients)
+    translations[3::4] = 1e308
+    huge = np.zeros_like(offset)
+    huge[: len(huge) // 4] = 1.7e308
+    with np.errstate(over="raise"), pytest.raises(FloatingPointError):
+        model._blend(translations, huge)
 
 
 def test_lbfgs_follows_the_gram_product_through_its_steps():
