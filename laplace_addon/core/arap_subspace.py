@@ -47,7 +47,7 @@ takes the (h, 3) targets and returns the (u, 3) displacement and the clusters'
 
 import functools
 import os
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 
 import numpy as np
 import scipy.sparse as sp
@@ -581,7 +581,10 @@ class ArapSubspace:
         else:
             half = len(blocks) // 2
             other = worker.submit(blend_blocks, blocks[:half])
-            blend_blocks(blocks[half:])
+            try:
+                blend_blocks(blocks[half:])
+            finally:
+                wait([other])  # an error here leaves no half still writing
             other.result()
         return blended
 

@@ -45,12 +45,16 @@ from timer_steps import MODULE, bound_tube, positions, step  # this folder, on t
 
 ARGUMENTS = sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else []
 DRAG_MODEL = ARGUMENTS[0] if ARGUMENTS else "iterations"
+# A second argument, RINGSxSEGMENTS, sizes the tube (timer_steps.py: 100x200); the watch
+# waits for "Converged" 120 s per 20,000 vertices.
+RINGS, SEGMENTS = map(int, ARGUMENTS[1].split("x")) if len(ARGUMENTS) > 1 else (100, 200)
+PATIENCE = 120.0 * max(1.0, RINGS * SEGMENTS / 20_000)
 DRAG_STEPS = 12
 
 
 class Check:
     def __init__(self):
-        self.obj, self.empty, self.refinement = bound_tube(DRAG_MODEL)
+        self.obj, self.empty, self.refinement = bound_tube(DRAG_MODEL, RINGS, SEGMENTS)
         self.steps = 0
         self.solve_seconds = []
         self.shown = []
@@ -90,7 +94,7 @@ class Check:
             if len(self.shown) >= 2 and not self.shot_mid:
                 subprocess.run(["import", "-window", "root", "/tmp/laplace-refining.png"])
                 self.shot_mid = True
-            if elapsed < 120.0:
+            if elapsed < PATIENCE:
                 return 0.1
         refined = now
         # What the drag ran ("auto" resolved), as the ARAP panel says it.

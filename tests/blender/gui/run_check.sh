@@ -6,6 +6,7 @@
 #   tests/blender/gui/run_check.sh check_refinement_preview "label 'Converged'"
 #   tests/blender/gui/run_check.sh check_refinement_preview "label 'Converged'" subspace
 #   tests/blender/gui/run_check.sh check_grab_cancel "cancelled"
+#   TIMEOUT=1500 tests/blender/gui/run_check.sh check_refinement_preview "label 'Converged'" subspace 420x400
 #
 # Arguments after MARK go to the check, after Blender's "--".
 # A run passes when Blender exits 0 and prints "LAPLACE-CHECK <MARK>".
@@ -14,6 +15,7 @@ CHECK=$1
 MARK=$2
 shift 2
 RUNS=${RUNS:-1}
+TIMEOUT=${TIMEOUT:-180}  # seconds per run
 REAL_BLENDER=${REAL_BLENDER:-/work/shared/tools/real-blender}
 rm -rf /tmp/laplace-dist
 .venv/bin/python scripts/build_extension.py --platform current --output-dir /tmp/laplace-dist
@@ -22,7 +24,7 @@ zip=$(ls /tmp/laplace-dist/*.zip | head -n 1)
 failed=0
 for run in $(seq "$RUNS"); do
   log="/tmp/laplace-$CHECK-$run.log"
-  if timeout 180 "$REAL_BLENDER" gui blender --python "tests/blender/gui/$CHECK.py" -- "$@" >"$log" 2>&1 \
+  if timeout "$TIMEOUT" "$REAL_BLENDER" gui blender --python "tests/blender/gui/$CHECK.py" -- "$@" >"$log" 2>&1 \
       && grep -qF "LAPLACE-CHECK $MARK" "$log"; then
     echo "run $run: $(grep 'LAPLACE-CHECK' "$log" | tr '\n' ' ')"
   else

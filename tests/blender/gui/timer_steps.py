@@ -37,13 +37,13 @@ def positions(obj):
     return flat.reshape(-1, 3)
 
 
-def tube():
+def tube(rings=RINGS, segments=SEGMENTS):
     """A tube of radius 1 and height 4 with vertex groups "bottom" and "top" (its end rings)."""
-    angles = np.linspace(0.0, 2.0 * np.pi, SEGMENTS, endpoint=False)
-    heights = np.linspace(0.0, 4.0, RINGS)
+    angles = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
+    heights = np.linspace(0.0, 4.0, rings)
     ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
-    vertices = np.concatenate([np.column_stack([ring, np.full(SEGMENTS, z)]) for z in heights])
-    index = np.arange(RINGS * SEGMENTS).reshape(RINGS, SEGMENTS)
+    vertices = np.concatenate([np.column_stack([ring, np.full(segments, z)]) for z in heights])
+    index = np.arange(rings * segments).reshape(rings, segments)
     following = np.roll(index, -1, axis=1)
     quads = np.stack([index[:-1], following[:-1], following[1:], index[1:]], axis=-1)
     mesh = bpy.data.meshes.new("Tube")
@@ -55,9 +55,10 @@ def tube():
     return obj
 
 
-def bound_tube(drag_model="iterations"):
-    """The installed extension enabled, the scene emptied, and ``tube()`` bound with ARAP:
-    the bottom ring anchored, the top ring a handle on the Empty "Handle" at its centre.
+def bound_tube(drag_model="iterations", rings=RINGS, segments=SEGMENTS):
+    """The installed extension enabled, the scene emptied, and ``tube(rings, segments)`` bound
+    with ARAP: the bottom ring anchored, the top ring a handle on the Empty "Handle" at its
+    centre.
 
     Returns (tube, Empty, the extension's ``refinement`` module).
     """
@@ -65,7 +66,7 @@ def bound_tube(drag_model="iterations"):
     refinement = importlib.import_module(MODULE + ".laplace_addon.blender.refinement")
     for obj in list(bpy.data.objects):
         bpy.data.objects.remove(obj)
-    obj = tube()
+    obj = tube(rings, segments)
     empty = bpy.data.objects.new("Handle", None)
     bpy.context.scene.collection.objects.link(empty)
     empty.location = (0.0, 0.0, 4.0)
