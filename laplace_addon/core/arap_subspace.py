@@ -656,10 +656,12 @@ def _in_parallel(function, arguments):
 
     For the bind's sparse products, which scipy runs without the GIL: two
     threads take 0.6 of the time of one on igea's Gram products. More would
-    each hold copies of their operands at once. Not for a frame's products,
-    which last a few milliseconds: a kernel may wake a thread for so short a
-    task on the waking one's core (the benchmark machine's does), and two
-    threads then take as long as one.
+    each hold copies of their operands at once. Not for a frame's products:
+    a pool started per frame costs what it saves, and even the kept worker
+    (``_frame_worker``) pays only where a frame's blend lasts tens of
+    milliseconds (``_THREADED_BLOCKS``): a kernel may wake a thread for a
+    short task on the waking one's core (the benchmark machine's does), and
+    two threads then take as long as one.
     """
     arguments = list(arguments)
     threads = min(len(arguments), _THREADS, os.cpu_count() or 1)
