@@ -197,6 +197,35 @@ def test_a_drag_from_a_converged_shape_starts_where_it_is(small_tube):
     assert np.abs(back - converged).max() < 1e-2 * diagonal(vertices)
 
 
+def test_a_drags_running_terms_are_those_of_its_base(small_tube):
+    # A drag keeps its base's terms by increments: an affine move through the groups'
+    # fitted maps (whose responses the blend adds), any other by a solved field. After
+    # a mix of both they are the terms of the base recomputed.
+    vertices, _, _, handles = small_tube
+    deformer = subspace_deformer(small_tube)
+    poses = list(drag_poses(vertices, handles, steps=4))
+    pulled = poses[2].copy()
+    pulled[0] += [0.2, -0.1, 0.3]
+    for targets in (poses[0], poses[1], pulled, poses[3]):
+        deformer.deform(targets, interactive=True)
+    model = deformer._solver.subspace
+    state = model.state
+    assert np.abs(state.fitted).max() > 0  # the affine moves went through the fitted maps
+    base = model._positions(state)
+    lengths = model._lengths @ base
+
+    def assert_close(kept, recomputed):
+        assert np.abs(kept - recomputed).max() <= 1e-10 * np.abs(recomputed).max()
+
+    assert_close(np.array(state.quadratic), np.einsum("na,na->", base, lengths))
+    assert_close(state.covariances, model.covariance_operator @ base)
+    assert_close(state.linear, model._basis_transpose_times(lengths))
+    assert_close(state.motion_linear, model._motion_full.T @ lengths)
+    no_maps = np.zeros_like(state.coefficients)
+    blended = model._blend(no_maps, state.offset, state.fitted) + model._unknown_rest
+    assert_close(blended, base[model.unknown])
+
+
 def test_non_affine_targets_are_still_met_exactly(small_tube):
     vertices, _, _, handles = small_tube
     deformer = subspace_deformer(small_tube)
