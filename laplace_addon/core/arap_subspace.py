@@ -664,7 +664,7 @@ def _in_parallel(function, arguments):
     two threads then take as long as one.
     """
     arguments = list(arguments)
-    threads = min(len(arguments), _THREADS, os.cpu_count() or 1)
+    threads = min(len(arguments), _THREADS, _usable_cores())
     if threads <= 1:
         return [function(argument) for argument in arguments]
     with ThreadPoolExecutor(max_workers=threads) as executor:
@@ -690,9 +690,19 @@ def _frame_worker():
 
     Started once: a thread started per frame costs what the split saves.
     """
-    if (os.cpu_count() or 1) < 2:
+    if _usable_cores() < 2:
         return None
     return ThreadPoolExecutor(max_workers=1, thread_name_prefix="laplace-blend")
+
+
+def _usable_cores():
+    """The cores this process may run on (its affinity mask where the OS has one)."""
+    counted = getattr(os, "process_cpu_count", None)  # Python 3.13
+    if counted is not None:
+        return counted() or 1
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0)) or 1
+    return os.cpu_count() or 1
 
 
 def _columnwise(block_diagonal, values):

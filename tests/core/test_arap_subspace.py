@@ -59,10 +59,18 @@ def formed_basis(model):
     )
 
 
-@pytest.mark.parametrize("rows_per_block", [arap_subspace._BLEND_ROWS, 97])
-def test_products_with_the_basis_are_those_of_the_basis_formed(rows_per_block, monkeypatch):
-    # 97 rows a block: the blend in many blocks, shared with the worker thread.
+@pytest.mark.parametrize(
+    "rows_per_block, cores", [(arap_subspace._BLEND_ROWS, None), (97, None), (97, 1)]
+)
+def test_products_with_the_basis_are_those_of_the_basis_formed(rows_per_block, cores, monkeypatch):
+    # 97 rows a block: the blend in many blocks, shared with the worker thread, or
+    # all on the caller's where a single core leaves no worker.
     monkeypatch.setattr(arap_subspace, "_BLEND_ROWS", rows_per_block)
+    if cores is not None:
+        monkeypatch.setattr(arap_subspace, "_usable_cores", lambda: cores)
+        worker = arap_subspace._frame_worker.__wrapped__()
+        assert worker is None
+        monkeypatch.setattr(arap_subspace, "_frame_worker", lambda: worker)
     vertices, faces, index = tube(rings=40, segments=24, height=5.0)
     deformer = LaplacianDeformer(
         vertices, faces, index[0], index[-1], method="arap", drag_model="subspace"
