@@ -57,6 +57,13 @@ _POSITIONAL = (
     "keep_negative_weights",
 )
 _OPTION_NAMES = frozenset(field.name for field in dataclasses.fields(DeformOptions))
+# A result is written by slices (one per run of consecutive unknowns) while there
+# is at most one run per this many unknowns, else through their flat entries: a
+# run costs ~5 µs, a flat entry ~3 ns. Measured with the rest copied first (its
+# share of every deform), medians: a tube's one run 0.24 against 0.74 ms at 100k
+# vertices, 5.4 against 13.2 ms at 1M; 235 runs of 134k unknowns 1.33 against
+# 1.12 ms.
+_UNKNOWNS_PER_RUN = 1024
 
 
 @dataclasses.dataclass
@@ -267,9 +274,14 @@ class LaplacianDeformer:
         # not at every deform (a gather by index costs a drag's frame what a whole
         # pass over the array does several times over).
         self._unknown_rest = self.rest[self.unknown]
-        # The unknowns' entries of the flattened (n, 3) positions: a result written
-        # through these is twice as fast as by rows (0.7 against 1.5 ms at 100k).
-        self._unknown_entries = (3 * self.unknown[:, None] + np.arange(3)).ravel()
+        # Where the unknowns are a few runs of consecutive vertices (a generated
+        # mesh's often one: a tube's, a grid's) a result is written by slices, else
+        # through the unknowns' entries of the flattened (n, 3) positions, twice as
+        # fast as by rows (0.7 against 1.5 ms at 100k).
+        self._unknown_runs = _runs(self.unknown, max(1, len(self.unknown) // _UNKNOWNS_PER_RUN))
+        self._unknown_entries = None
+        if self._unknown_runs is None:
+            self._unknown_entries = (3 * self.unknown[:, None] + np.arange(3)).ravel()
         self._solver = None
         self._generation = 0  # deforms and finished refinements so far
         self._refinable = None  # (targets, local targets) of an interactive arap result
@@ -597,9 +609,16 @@ class LaplacianDeformer:
     def _write_unknowns(self, positions, displacement):
         """Set the unknowns' rows of `positions` (n, 3) from the solvers' (u, 3) `displacement`
         (not modified)."""
-        moved = displacement * self._unit
-        moved += self._unknown_rest
-        positions.reshape(-1)[self._unknown_entries] = moved.reshape(-1)
+        if self._unknown_runs is None:
+            moved = displacement * self._unit
+            moved += self._unknown_rest
+            positions.reshape(-1)[self._unknown_entries] = moved.reshape(-1)
+            return
+        for first, stop, row in self._unknown_runs:
+            rows = slice(row, row + stop - first)
+            written = positions[first:stop]
+            np.multiply(displacement[rows], self._unit, out=written)
+            written += self._unknown_rest[rows]
 
     def _energies_to_mesh_units(self):
         # Energies are quadratic in lengths: back from the solvers' frame.
@@ -667,6 +686,22 @@ def _frame(rest):
     if not unit > 0 or not np.isfinite(unit):
         unit = float(np.max(np.abs(rest))) or 1.0
     return origin, unit
+
+
+def _runs(indices, most):
+    """[(first, stop, row)]: the runs of consecutive sorted `indices` (k,) int64, each
+    the vertices first…stop − 1 at rows row… of the unknowns; None beyond `most` runs."""
+    if len(indices) == 0:
+        return []
+    starts = np.flatnonzero(np.diff(indices) != 1) + 1
+    if len(starts) + 1 > most:
+        return None
+    rows = np.concatenate([[0], starts])
+    ends = np.concatenate([starts, [len(indices)]])
+    return [
+        (int(indices[row]), int(indices[end - 1]) + 1, int(row))
+        for row, end in zip(rows, ends, strict=True)
+    ]
 
 
 def _keywords(positional, keywords, **named):

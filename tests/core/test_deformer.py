@@ -118,6 +118,24 @@ def test_anchors_without_handles_keep_the_rest_shape(small_tube, method):
     assert deformer.stats.max_residual == 0.0
 
 
+@pytest.mark.parametrize("method", METHODS)
+def test_a_result_is_the_same_in_any_vertex_order(small_tube, method):
+    # A tube's unknowns are one run of consecutive vertices, written by a slice;
+    # shuffled, they are many runs, written through their entries.
+    vertices, faces, anchors, handles = small_tube
+    order = np.random.default_rng(0).permutation(len(vertices))  # new index → old
+    new_index = np.argsort(order)
+    in_order = LaplacianDeformer(vertices, faces, anchors, handles, method=method)
+    shuffled = LaplacianDeformer(
+        vertices[order], new_index[faces], new_index[anchors], new_index[handles], method=method
+    )
+    assert in_order._unknown_runs is not None and shuffled._unknown_runs is None
+    targets = twisted_targets(vertices, handles, degrees=45)
+    expected = in_order.deform(targets)
+    result = shuffled.deform(targets)[new_index]
+    assert np.abs(result - expected).max() <= 1e-9 * diagonal(vertices)
+
+
 def test_stats_describe_the_bind_and_the_latest_deform(small_tube):
     vertices, faces, anchors, handles = small_tube
     deformer = LaplacianDeformer(vertices, faces, anchors, handles, method="arap")
