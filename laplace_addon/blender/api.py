@@ -234,7 +234,7 @@ def deform_object(
     except ValueError as error:
         raise DeformError(f"cannot deform '{obj.name}': {error}") from error
     total_seconds = time.perf_counter() - start
-    stored.check_finite(obj, positions)  # before storing anything
+    stored.as_stored(obj, positions)  # refused before storing anything
     if not stored.has_rest(obj):
         stored.store_rest(obj, rest)
     stored.write_shape(obj, positions)

@@ -134,10 +134,20 @@ def store_roles(obj, roles):
     mesh_io.write_point_ints(obj.data, ROLE_ATTRIBUTE, roles)
 
 
-def check_finite(obj, positions):
-    """Raise ``DeformError`` if a solve gave NaN or infinite positions."""
-    if not np.all(np.isfinite(positions)):
-        raise DeformError(f"the solve for '{obj.name}' gave non-finite positions; nothing written")
+def as_stored(obj, positions):
+    """`positions` (n, 3) in single precision, as Blender stores them: (n, 3) float32.
+
+    Raises ``DeformError`` if a solve gave NaN or infinite positions, or ones
+    beyond single precision's range (3.4e38), which would be stored as infinite.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        single = np.ascontiguousarray(positions, dtype=np.float32)
+    if not np.isfinite(single).all():
+        raise DeformError(
+            f"the solve for '{obj.name}' gave non-finite positions (or ones beyond single "
+            "precision, Blender's); nothing written"
+        )
+    return single
 
 
 def write_shape(obj, positions):
@@ -145,7 +155,7 @@ def write_shape(obj, positions):
 
     They go into the vertex positions, or the "Laplace" shape key (``shape_keys``).
     """
-    check_finite(obj, positions)
+    positions = as_stored(obj, positions)
     with handlers_paused():
         # A Basis made now is made from the rest shape, not from a shape shown; only
         # the first write into a shape key makes one, so only it reads the rest.

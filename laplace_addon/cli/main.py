@@ -153,6 +153,14 @@ def _deform(plan, index, progress):
             "the deformation gave non-finite positions (the mesh's scale or the motion "
             "is beyond what double precision holds); nothing written"
         )
+    if source.stores_single(output):
+        with np.errstate(over="ignore"):
+            single = positions.astype(np.float32)
+        if not np.isfinite(single).all():
+            raise ValueError(
+                f"the deformation gave positions beyond single precision (3.4e38), which a "
+                f"{Path(output).suffix} output stores; nothing written"
+            )
     stats = deformer.stats
     report = {
         "input": str(path),

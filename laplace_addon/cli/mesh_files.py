@@ -202,6 +202,11 @@ class MeshSource:
 
     # Writing ---------------------------------------------------------------
 
+    def stores_single(self, path):
+        """Whether a write to `path` goes through Blender, which stores single precision
+        (OBJ to OBJ alone is text of double precision)."""
+        return not (Path(path).suffix.lower() == ".obj" and self.format == ".obj")
+
     def write(self, positions, path, y_up=False):
         """Write the mesh with `positions` (n, 3) to `path`, its format chosen by extension.
 
@@ -215,7 +220,7 @@ class MeshSource:
         out_of_blend = self.format == ".blend" and target != ".blend"
         if y_up and into_blend:
             positions = y_up_to_blender(positions)
-        if target == ".obj" and self.format == ".obj":
+        if not self.stores_single(path):
             path.write_bytes(obj_text.obj_with_positions(self.obj, positions))
             return
         bpy = _bpy()

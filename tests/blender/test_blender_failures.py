@@ -91,6 +91,34 @@ def test_a_live_solve_the_engine_refuses_writes_nothing_and_says_why(bound_moved
     np.testing.assert_array_equal(positions(obj), before)
 
 
+@pytest.mark.parametrize("bad", [np.nan, 1e39])
+def test_a_live_result_blender_cannot_store_writes_nothing_and_says_why(
+    bound_moved, monkeypatch, bad
+):
+    # 1e39 is finite in double precision but beyond single's, Blender's: it would be
+    # stored as infinite.
+    from laplace_addon.blender import session
+
+    obj, empty = bound_moved
+    before = positions(obj)
+    deformer = session.lookup_any(obj).deformer
+    solve = deformer.deform_affine
+
+    def spoiled(*args, **kwargs):
+        result = solve(*args, **kwargs)
+        result[3, 1] = bad
+        return result
+
+    monkeypatch.setattr(deformer, "deform_affine", spoiled)
+    move_and_update(empty)
+
+    assert obj.laplace_deform.status == (
+        "the solve for 'Strip' gave non-finite positions (or ones beyond single precision, "
+        "Blender's); nothing written"
+    )
+    np.testing.assert_array_equal(positions(obj), before)
+
+
 @pytest.mark.parametrize(
     ("defect", "message"),
     [

@@ -157,6 +157,21 @@ def test_non_finite_results_are_refused_in_one_line_without_warnings(tube_case):
     assert not (case["dir"] / "out.obj").exists()
 
 
+def test_results_beyond_single_precision_are_refused_where_the_output_stores_it(tube_case):
+    # 1e39 is finite in double precision: OBJ to OBJ writes it as text, while Blender,
+    # through which every other output goes, would store it as infinite.
+    case = tube_case
+    move = (
+        "--method", "naive", "--anchors", case["anchors"], "--handle", case["handle"],
+        "--translate", "0", "0", "1e39",
+    )  # fmt: skip
+    result = run_cli(case["mesh"], "-o", case["dir"] / "out.ply", *move)
+    single_error(result, 1, "beyond single precision (3.4e38), which a .ply output stores")
+    assert not (case["dir"] / "out.ply").exists()
+    ok(run_cli(case["mesh"], "-o", case["dir"] / "out.obj", *move))
+    assert (case["dir"] / "out.obj").is_file()
+
+
 def test_json_has_no_nan():
     report = {"energy": float("nan"), "iterations": 3, "max_residual": float("inf")}
     assert cli_main._json_safe(report) == {"energy": None, "iterations": 3, "max_residual": None}
