@@ -30,6 +30,7 @@ import dataclasses
 
 import numpy as np
 
+from ..core.validation import in_single_precision
 from . import mesh_io, shape_keys
 from .errors import DeformError
 from .guard import handlers_paused
@@ -140,9 +141,8 @@ def as_stored(obj, positions):
     Raises ``DeformError`` if a solve gave NaN or infinite positions, or ones
     beyond single precision's range (3.4e38), which would be stored as infinite.
     """
-    with np.errstate(over="ignore", invalid="ignore"):
-        single = np.ascontiguousarray(positions, dtype=np.float32)
-    if not np.isfinite(single).all():
+    single = in_single_precision(positions)
+    if single is None:
         raise DeformError(
             f"the solve for '{obj.name}' gave non-finite positions (or ones beyond single "
             "precision, Blender's); nothing written"

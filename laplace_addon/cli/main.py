@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core import LaplacianDeformer, distortion
+from ..core.validation import in_single_precision
 from ..io import selection_files, transforms
 from ..io.obj_text import ObjError
 from . import options
@@ -153,14 +154,11 @@ def _deform(plan, index, progress):
             "the deformation gave non-finite positions (the mesh's scale or the motion "
             "is beyond what double precision holds); nothing written"
         )
-    if source.stores_single(output):
-        with np.errstate(over="ignore"):
-            single = positions.astype(np.float32)
-        if not np.isfinite(single).all():
-            raise ValueError(
-                f"the deformation gave positions beyond single precision (3.4e38), which a "
-                f"{Path(output).suffix} output stores; nothing written"
-            )
+    if source.stores_single(output) and in_single_precision(positions) is None:
+        raise ValueError(
+            f"the deformation gave positions beyond single precision (3.4e38), which a "
+            f"{Path(output).suffix} output stores; nothing written"
+        )
     stats = deformer.stats
     report = {
         "input": str(path),

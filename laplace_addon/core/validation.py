@@ -29,6 +29,17 @@ def as_vertices(vertices, name="vertices"):
     return np.ascontiguousarray(array)
 
 
+def in_single_precision(positions):
+    """`positions` (n, 3) as float32, as Blender stores them; None if any is not finite there.
+
+    NaN and inf, and also values finite in double precision but beyond single's
+    range (3.4e38), which single precision would hold as infinite.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        single = np.ascontiguousarray(positions, dtype=np.float32)
+    return single if np.isfinite(single).all() else None
+
+
 def as_triangles(triangles, vertex_count):
     """Return `triangles` as an (m, 3) int64 array whose indices lie in [0, vertex_count)."""
     array = np.asarray(triangles)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from laplace_addon.core import LaplacianDeformer
-from laplace_addon.core.validation import repeats_an_index
+from laplace_addon.core.validation import in_single_precision, repeats_an_index
 from tests.meshes import grid, tube
 
 
@@ -125,3 +125,14 @@ def test_a_motion_too_far_for_float64_is_one_error_without_warnings(mesh, method
 def test_triangles_repeating_an_index_are_found_in_any_corner():
     triangles = np.array([[0, 1, 2], [3, 3, 4], [5, 6, 5], [7, 8, 8], [9, 9, 9]])
     np.testing.assert_array_equal(repeats_an_index(triangles), [False, True, True, True, True])
+
+
+def test_in_single_precision_refuses_what_float32_cannot_hold():
+    positions = np.array([[1.0, -2.5, 3.0e38], [0.0, 1e-50, -7.0]])
+    single = in_single_precision(positions)
+    assert single.dtype == np.float32 and single.flags.c_contiguous
+    np.testing.assert_array_equal(single, positions.astype(np.float32))
+    for bad in (np.nan, np.inf, 1e39, -3.5e38):
+        spoiled = positions.copy()
+        spoiled[1, 2] = bad
+        assert in_single_precision(spoiled) is None
